@@ -1,0 +1,47 @@
+"""Perception: instrument-tip regions (YOLO), seed 000's Algorithm B and the Eq. 14 tracking point.
+
+Entry points
+------------
+- :func:`load_detector` — the ONNX detector, the shipped model when no path is given.
+- :class:`TipPipeline` — detector + Algorithm B + fusion for one frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from scopepilot.vision.algorithm_b import AlgorithmBConfig, TipEstimate, locate_tip
+from scopepilot.vision.detection import Detection, Detector, FrameError
+from scopepilot.vision.fusion import FusionConfig, TrackingPoint, fuse
+from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
+from scopepilot.vision.pipeline import FrameResult, PerceptionConfig, TipPipeline
+
+#: The trained model the project ships (see ``vision/models/README.md``).
+SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
+
+
+def load_detector(model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2) -> OnnxDetector:
+    """The ONNX Runtime tip detector.
+
+    Parameters
+    ----------
+    model_path : path, optional
+        An Ultralytics ONNX export; the shipped ``scopepilot-nano.onnx`` when omitted.
+    conf, iou : float
+        Confidence and NMS IoU thresholds.
+    threads : int
+        ONNX Runtime intra-op threads. Use 1 per worker when running many processes.
+
+    Raises
+    ------
+    ModelLoadError
+        When the file is missing or is not a YOLO detection export.
+    """
+    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads)
+
+
+__all__ = [
+    "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
+    "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
+    "fuse", "load_detector", "locate_tip",
+]

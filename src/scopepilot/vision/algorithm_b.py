@@ -1,0 +1,157 @@
+"""Seed 000's Algorithm B: segmentation and localization of an instrument tip in its ROI.
+
+DESIGN.md §4. For each detected tip region ``(u_b, v_b, w_b, h_b)``:
+
+1. crop the box out of the image, clipped to the image;
+2. convert to gray;
+3. median filter of size ``k_size`` (odd);
+4. binary image by the inclusive range ``[tr_min, tr_max]`` (``cv2.inRange``), or by an
+   automatic Otsu threshold (an extension: fixed thresholds break when the light
+   changes);
+5. outer contours;
+6. keep each contour whose area ratio ``a / (w_b·h_b)`` lies in the open interval
+   ``(ra_min, ra_max)`` (``a`` by ``cv2.contourArea``; ``w_b·h_b`` is the detector's box
+   area, as printed in the seed, even where the crop is clipped);
+7. barycenter (Eq. 12–13, a reconstruction **[R]**): centroid by image moments
+   ``(m10/m00, m01/m00)`` of the union of the kept contours, filled, in full-image pixels.
+
+When no contour passes, the tip falls back to the ROI centre and is flagged low quality.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from scopepilot.vision.detection import Detection
+
+
+class AlgorithmBConfig(BaseModel):
+    """Parameters of Algorithm B (gray levels 0–255, pixels).
+
+    Attributes
+    ----------
+    k_size : int
+        Median filter aperture (odd, ≥ 1; 1 disables the filter).
+    tr_min, tr_max : int
+        Inclusive gray-level range of the instrument (``threshold="fixed"``).
+    ra_min, ra_max : float
+        Open interval of accepted contour area / box area.
+    threshold : {"fixed", "otsu"}
+        ``fixed`` uses ``[tr_min, tr_max]``; ``otsu`` picks the threshold ``t`` per ROI
+        (Otsu's method) and keeps ``(t, 255]`` (``polarity="bright"``) or ``[0, t]``.
+    polarity : {"bright", "dark"}
+        Whether the instrument is brighter (metal on tissue) or darker than the
+        background; used by ``otsu`` only.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    k_size: int = Field(3, ge=1, le=31)
+    tr_min: int = Field(125, ge=0, le=255)
+    tr_max: int = Field(255, ge=0, le=255)
+    ra_min: float = Field(0.02, ge=0.0, le=1.0)
+    ra_max: float = Field(0.95, gt=0.0, le=10.0)
+    threshold: Literal["fixed", "otsu"] = "fixed"
+    polarity: Literal["bright", "dark"] = "bright"
+
+    @field_validator("k_size")
+    @classmethod
+    def _odd(cls, k: int) -> int:
+        if k % 2 != 1:
+            raise ValueError(f"k_size must be odd (median filter aperture), got {k}")
+        return k
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "AlgorithmBConfig":
+        if self.tr_min > self.tr_max:
+            raise ValueError(f"tr_min ({self.tr_min}) must not exceed tr_max ({self.tr_max})")
+        if self.ra_min >= self.ra_max:
+            raise ValueError(f"ra_min ({self.ra_min}) must be below ra_max ({self.ra_max})")
+        return self
+
+
+@dataclass(frozen=True)
+class TipEstimate:
+    """A localized tip: the detection it came from and its barycenter.
+
+    Attributes
+    ----------
+    detection : Detection
+        The ROI.
+    u, v : float
+        Tip barycenter in full-image pixels.
+    low_quality : bool
+        True when no contour passed and ``(u, v)`` is the ROI centre (fallback).
+    area_px : float
+        Area of the kept region in pixels (0 for the fallback).
+    """
+
+    detection: Detection
+    u: float
+    v: float
+    low_quality: bool
+    area_px: float
+
+
+def _crop_bounds(det: Detection, width: int, height: int) -> tuple[int, int, int, int]:
+    """Integer crop ``[x0, x1) × [y0, y1)`` of the box, clipped to the image."""
+    x1, y1, x2, y2 = det.xyxy
+    x0 = int(np.clip(np.floor(x1), 0, width))
+    y0 = int(np.clip(np.floor(y1), 0, height))
+    xe = int(np.clip(np.ceil(x2), 0, width))
+    ye = int(np.clip(np.ceil(y2), 0, height))
+    return x0, y0, xe, ye
+
+
+def binarize(gray: np.ndarray, cfg: AlgorithmBConfig) -> np.ndarray:
+    """Steps 3–4: median filter then threshold; returns a 0/255 uint8 mask."""
+    filtered = cv2.medianBlur(gray, cfg.k_size) if cfg.k_size > 1 else gray
+    if cfg.threshold == "fixed":
+        return cv2.inRange(filtered, cfg.tr_min, cfg.tr_max)
+    mode = cv2.THRESH_BINARY if cfg.polarity == "bright" else cv2.THRESH_BINARY_INV
+    _, mask = cv2.threshold(filtered, 0, 255, mode | cv2.THRESH_OTSU)
+    return mask
+
+
+def locate_tip(image_bgr: np.ndarray, det: Detection, cfg: AlgorithmBConfig | None = None) -> TipEstimate:
+    """Run Algorithm B on one ROI.
+
+    Parameters
+    ----------
+    image_bgr : ndarray
+        Full frame, H×W×3 uint8 BGR.
+    det : Detection
+        Tip region in full-image pixels.
+    cfg : AlgorithmBConfig, optional
+        Parameters; defaults when omitted.
+
+    Returns
+    -------
+    TipEstimate
+        The barycenter in full-image pixels, or the ROI centre with ``low_quality=True``.
+    """
+    cfg = cfg or AlgorithmBConfig()
+    h, w = image_bgr.shape[:2]
+    x0, y0, x1, y1 = _crop_bounds(det, w, h)
+    fallback = TipEstimate(det, det.u, det.v, True, 0.0)
+    if x1 - x0 < 1 or y1 - y0 < 1:  # box entirely outside the image
+        return fallback
+    gray = cv2.cvtColor(image_bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    mask = binarize(gray, cfg)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    box_area = det.w * det.h
+    kept = [c for c in contours if cfg.ra_min < cv2.contourArea(c) / box_area < cfg.ra_max]
+    if not kept:
+        return fallback
+    region = np.zeros_like(mask)
+    cv2.drawContours(region, kept, -1, 255, thickness=cv2.FILLED)
+    m = cv2.moments(region, binaryImage=True)
+    if m["m00"] <= 0:
+        return fallback
+    # +x0/+y0: moments are in crop pixels; the barycenter is reported in full-image pixels
+    return TipEstimate(det, x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"], False, float(m["m00"]))

@@ -1,0 +1,213 @@
+"""ONNX Runtime backend for Ultralytics YOLO exports (YOLOv5u / v8 / 11 detection heads).
+
+The exported graph takes a letterboxed RGB image ``(1, 3, H, W)`` in [0, 1] and returns
+``(1, 4 + C, N)``: per candidate the box ``(cx, cy, w, h)`` in letterboxed input pixels
+and C class scores (already sigmoid). Decoding here: best class per candidate,
+confidence threshold, undo the letterbox, clip to the image, then class-wise
+non-maximum suppression by OpenCV (``cv2.dnn.NMSBoxesBatched``), as Ultralytics does.
+
+The detector is picklable: the ONNX Runtime session is rebuilt in the receiving process,
+so worker processes can each hold one.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+
+from scopepilot.vision.detection import Detection, validate_frame
+
+
+class ModelLoadError(RuntimeError):
+    """The model file is missing, unreadable or not a YOLO detection export."""
+
+
+def letterbox(
+    image: np.ndarray, new_hw: tuple[int, int], colour: int = 114
+) -> tuple[np.ndarray, tuple[float, float], tuple[float, float]]:
+    """Resize keeping the aspect ratio and pad to ``new_hw``, as Ultralytics' LetterBox.
+
+    Returns
+    -------
+    padded : ndarray
+        ``new_h × new_w × 3`` image.
+    gain : (float, float)
+        Scale ``(g_x, g_y)`` from source to letterboxed pixels, per axis after rounding
+        the resized size (as Ultralytics' ``scale_boxes``).
+    pad : (float, float)
+        Left and top padding in letterboxed pixels, such that
+        ``src = (letterboxed − pad) / gain``.
+    """
+    h, w = image.shape[:2]
+    nh, nw = new_hw
+    r = min(nh / h, nw / w)
+    uw, uh = max(int(round(w * r)), 1), max(int(round(h * r)), 1)
+    dw, dh = (nw - uw) / 2, (nh - uh) / 2
+    resized = cv2.resize(image, (uw, uh), interpolation=cv2.INTER_LINEAR) if (uw, uh) != (w, h) else image
+    # Ultralytics splits odd padding this way (round(d ∓ 0.1)); matching it keeps boxes identical
+    top, bottom = int(round(dh - 0.1)), int(round(dh + 0.1))
+    left, right = int(round(dw - 0.1)), int(round(dw + 0.1))
+    padded = cv2.copyMakeBorder(resized, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(colour,) * 3)
+    return padded, (uw / w, uh / h), (float(left), float(top))
+
+
+def _names_from_metadata(meta: dict[str, str], n_classes: int) -> list[str]:
+    raw = meta.get("names")
+    if raw:
+        try:
+            names = ast.literal_eval(raw)
+            if isinstance(names, dict):
+                return [str(names[k]) for k in sorted(names)]
+            return [str(x) for x in names]
+        except (ValueError, SyntaxError):
+            pass
+    return [f"class{i}" for i in range(n_classes)]
+
+
+class OnnxDetector:
+    """Tip-region detector running an Ultralytics ONNX export with ONNX Runtime.
+
+    Parameters
+    ----------
+    model_path : path
+        ``.onnx`` file exported by Ultralytics (``format="onnx"``, no NMS in the graph).
+    conf : float
+        Confidence threshold in [0, 1].
+    iou : float
+        IoU threshold of the non-maximum suppression.
+    max_det : int
+        Most detections kept per frame.
+    threads : int
+        ONNX Runtime intra-op threads (2 on the project's 2-core target).
+    class_names : sequence of str, optional
+        Overrides the names stored in the model's metadata.
+    """
+
+    def __init__(
+        self,
+        model_path: str | Path,
+        conf: float = 0.25,
+        iou: float = 0.7,
+        max_det: int = 300,
+        threads: int = 2,
+        class_names: Sequence[str] | None = None,
+    ) -> None:
+        if not 0.0 <= conf <= 1.0 or not 0.0 < iou <= 1.0:
+            raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
+        self.model_path = Path(model_path)
+        self.conf, self.iou, self.max_det, self.threads = float(conf), float(iou), int(max_det), int(threads)
+        self._override_names = list(class_names) if class_names is not None else None
+        self._open()
+
+    def _open(self) -> None:
+        import onnxruntime as ort  # noqa: PLC0415  (kept local so pickling stays cheap)
+
+        p = self.model_path
+        if not p.is_file():
+            raise ModelLoadError(
+                f"model file '{p}' not found; pass --model with an .onnx export, or omit it to use the shipped model"
+            )
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = self.threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.log_severity_level = 3
+        try:
+            self._session = ort.InferenceSession(str(p), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises several unrelated types for a bad file
+            raise ModelLoadError(
+                f"model file '{p}' could not be loaded by ONNX Runtime ({type(exc).__name__}: {str(exc)[:200]}); "
+                "it must be an ONNX export of an Ultralytics YOLO detector"
+            ) from exc
+        inp = self._session.get_inputs()[0]
+        out = self._session.get_outputs()[0]
+        shape = inp.shape
+        if len(shape) != 4 or not all(isinstance(s, int) for s in shape[2:]):
+            raise ModelLoadError(f"model '{p}': expected a static input (1, 3, H, W), got {shape}")
+        if len(out.shape) != 3 or not isinstance(out.shape[1], int) or out.shape[1] < 5:
+            raise ModelLoadError(
+                f"model '{p}': output shape {out.shape} is not a YOLO detection head (1, 4+C, N); "
+                "export a detect model without NMS (Ultralytics format='onnx', nms=False)"
+            )
+        self._input_name = inp.name
+        self.input_hw = (int(shape[2]), int(shape[3]))
+        n_classes = int(out.shape[1]) - 4
+        meta = self._session.get_modelmeta().custom_metadata_map
+        names = self._override_names or _names_from_metadata(meta, n_classes)
+        if len(names) != n_classes:
+            raise ModelLoadError(f"model '{p}': {n_classes} class channels but {len(names)} class names")
+        self._names = names
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("_session", None)  # InferenceSession cannot be pickled; rebuilt on unpickle
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._open()
+
+    @property
+    def class_names(self) -> Sequence[str]:
+        return self._names
+
+    def preprocess(self, image_bgr: np.ndarray) -> tuple[np.ndarray, tuple[float, float], tuple[float, float]]:
+        """Letterboxed NCHW float32 RGB tensor in [0, 1], the gain and the padding."""
+        padded, gain, pad = letterbox(image_bgr, self.input_hw)
+        blob = cv2.dnn.blobFromImage(padded, scalefactor=1.0 / 255.0, swapRB=True)  # BGR→RGB, HWC→NCHW
+        return blob, gain, pad
+
+    def infer(self, blob: np.ndarray) -> np.ndarray:
+        """Raw network output ``(4 + C, N)``."""
+        return self._session.run(None, {self._input_name: blob})[0][0]
+
+    def decode(
+        self, raw: np.ndarray, gain: tuple[float, float], pad: tuple[float, float], image_wh: tuple[int, int]
+    ) -> list[Detection]:
+        """Turn raw ``(4 + C, N)`` output into detections in source-image pixels."""
+        scores = raw[4:]
+        cls = scores.argmax(axis=0)
+        conf = scores[cls, np.arange(scores.shape[1])]
+        keep = (conf > self.conf) & np.all(np.isfinite(raw), axis=0)  # NaN candidates are dropped
+        if not np.any(keep):
+            return []
+        boxes, conf, cls = raw[:4, keep].T.astype(np.float64), conf[keep], cls[keep]
+        # NMS in letterboxed pixels on unclipped boxes, then undo the letterbox and clip:
+        # the order Ultralytics uses, so that both keep the same boxes
+        rects = np.stack([boxes[:, 0] - boxes[:, 2] / 2, boxes[:, 1] - boxes[:, 3] / 2, boxes[:, 2], boxes[:, 3]], 1)
+        idx = cv2.dnn.NMSBoxesBatched(rects.tolist(), conf.astype(float).tolist(), cls.astype(int).tolist(),
+                                      self.conf, self.iou)
+        idx = np.asarray(idx, dtype=int).reshape(-1)
+        idx = idx[np.argsort(-conf[idx], kind="stable")][: self.max_det]
+        gx, gy = gain
+        w_img, h_img = image_wh
+        x1 = np.clip((rects[idx, 0] - pad[0]) / gx, 0, w_img)
+        y1 = np.clip((rects[idx, 1] - pad[1]) / gy, 0, h_img)
+        x2 = np.clip((rects[idx, 0] + rects[idx, 2] - pad[0]) / gx, 0, w_img)
+        y2 = np.clip((rects[idx, 1] + rects[idx, 3] - pad[1]) / gy, 0, h_img)
+        conf, cls = conf[idx], cls[idx]
+        ok = np.flatnonzero((x2 > x1) & (y2 > y1))  # boxes wholly outside the image vanish
+        return [
+            Detection.from_xyxy(float(x1[i]), float(y1[i]), float(x2[i]), float(y2[i]),
+                                float(min(conf[i], 1.0)), int(cls[i]), self._names[int(cls[i])])
+            for i in ok
+        ]
+
+    def detect(self, image_bgr: np.ndarray) -> list[Detection]:
+        """Tip regions in a BGR frame, in its own pixels.
+
+        Raises
+        ------
+        FrameError
+            If the frame is empty, not uint8 or not 3-channel.
+        """
+        image_bgr = validate_frame(image_bgr)
+        blob, gain, pad = self.preprocess(image_bgr)
+        raw = self.infer(blob)
+        h, w = image_bgr.shape[:2]
+        return self.decode(raw, gain, pad, (w, h))

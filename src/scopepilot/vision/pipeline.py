@@ -1,0 +1,69 @@
+"""One frame of seed 000's tip localization: detector → Algorithm B per ROI → Eq. 14 fusion."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from scopepilot.vision.algorithm_b import AlgorithmBConfig, TipEstimate, locate_tip
+from scopepilot.vision.detection import Detection, Detector, validate_frame
+from scopepilot.vision.fusion import FusionConfig, TrackingPoint, fuse
+
+
+class PerceptionConfig(BaseModel):
+    """Everything the perception pipeline can be tuned with (one yaml section)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    algorithm_b: AlgorithmBConfig = Field(default_factory=AlgorithmBConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Perception output of one frame.
+
+    Attributes
+    ----------
+    detections : list of Detection
+        Tip regions from the detector.
+    tips : list of TipEstimate
+        One barycenter per detection (same order).
+    tracking_point : TrackingPoint or None
+        Eq. 14 fusion; ``None`` when no tip counts (then ``v_track = 0``).
+    """
+
+    detections: list[Detection] = field(default_factory=list)
+    tips: list[TipEstimate] = field(default_factory=list)
+    tracking_point: TrackingPoint | None = None
+
+
+class TipPipeline:
+    """Detector + Algorithm B + fusion for one frame at a time.
+
+    Parameters
+    ----------
+    detector : Detector
+        Any backend (:class:`~scopepilot.vision.onnx_detector.OnnxDetector` by default).
+    config : PerceptionConfig, optional
+    """
+
+    def __init__(self, detector: Detector, config: PerceptionConfig | None = None) -> None:
+        self.detector = detector
+        self.config = config or PerceptionConfig()
+
+    def process(self, image_bgr: np.ndarray) -> FrameResult:
+        """Localize the tips and the tracking point in one BGR frame.
+
+        Raises
+        ------
+        FrameError
+            For an empty, non-uint8 or non-3-channel frame (callers that must not stop,
+            such as ``scopepilot track``, record it as an empty frame).
+        """
+        image_bgr = validate_frame(image_bgr)
+        detections = self.detector.detect(image_bgr)
+        tips = [locate_tip(image_bgr, d, self.config.algorithm_b) for d in detections]
+        return FrameResult(detections, tips, fuse(tips, self.config.fusion))

@@ -1,0 +1,166 @@
+"""Ultralytics backend: offline training, validation, ONNX export, and a reference detector.
+
+Ultralytics (and torch) are imported lazily, only here, so that inference with the
+shipped ONNX model needs neither. Everything runs offline: models are built from a model
+yaml (no pretrained weights), plots are off (they would fetch a font) and AMP is off
+(its check would fetch ``yolo11n.pt``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from scopepilot.vision.detection import Detection, validate_frame
+
+MODELS_DIR = Path(__file__).with_name("models")
+
+
+def _offline_env() -> None:
+    """Keep Ultralytics off the network and its settings out of the user's home."""
+    os.environ.setdefault("YOLO_OFFLINE", "1")
+    os.environ.setdefault("YOLO_CONFIG_DIR", str(Path(tempfile.gettempdir()) / "scopepilot-ultralytics"))
+    os.environ.setdefault("YOLO_VERBOSE", "False")
+
+
+def _ultralytics() -> Any:
+    _offline_env()
+    try:
+        import ultralytics  # noqa: PLC0415  (lazy: heavy, optional)
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise RuntimeError(
+            "ultralytics is not installed; install the training extra: pip install 'scopepilot[train]'"
+        ) from exc
+    return ultralytics
+
+
+def resolve_model_config(model: str | Path) -> Path:
+    """A model yaml path, or the name of one shipped in ``vision/models`` (with or without .yaml)."""
+    p = Path(model)
+    if p.is_file():
+        return p
+    for cand in (MODELS_DIR / p.name, MODELS_DIR / f"{p.name}.yaml"):
+        if cand.is_file():
+            return cand
+    shipped = sorted(x.stem for x in MODELS_DIR.glob("*.yaml"))
+    raise FileNotFoundError(f"model config '{model}' not found; give a yaml path or one of {shipped}")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Paths and metrics of a finished training run."""
+
+    weights: Path
+    onnx: Path
+    metrics: dict[str, float]
+
+
+def train(
+    data: str | Path,
+    model: str | Path,
+    epochs: int,
+    imgsz: int,
+    out_dir: str | Path,
+    batch: int = 16,
+    workers: int = 2,
+    seed: int = 0,
+    export_imgsz: Sequence[int] | int | None = None,
+    on_epoch: Callable[[int, int], None] | None = None,
+) -> TrainResult:
+    """Train a detector from a model yaml (random init, offline) and export it to ONNX.
+
+    Parameters
+    ----------
+    data : path
+        Ultralytics ``data.yaml``.
+    model : path or name
+        Model yaml (see :func:`resolve_model_config`).
+    epochs, imgsz, batch, workers, seed
+        Training settings (imgsz in pixels, square).
+    out_dir : path
+        Run folder; receives ``weights/best.pt`` and ``best.onnx``.
+    export_imgsz : int or (h, w), optional
+        ONNX input size; defaults to ``imgsz``. A rectangle such as ``(256, 320)`` fits a
+        4:3 frame with less padding.
+    on_epoch : callable, optional
+        ``on_epoch(epoch, epochs)`` after each epoch (progress bars).
+    """
+    ul = _ultralytics()
+    cfg = resolve_model_config(model)
+    out = Path(out_dir).resolve()
+    yolo = ul.YOLO(str(cfg), task="detect")
+    if on_epoch is not None:
+        yolo.add_callback("on_fit_epoch_end", lambda tr: on_epoch(int(tr.epoch) + 1, int(tr.epochs)))
+    yolo.train(
+        data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
+        device="cpu", pretrained=False, amp=False, plots=False, seed=seed, deterministic=True,
+        project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
+        close_mosaic=max(1, epochs // 4),
+    )
+    best = out / "weights" / "best.pt"
+    onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
+    metrics = validate(data, onnx_path, imgsz=max(np.atleast_1d(export_imgsz or imgsz)))
+    return TrainResult(best, onnx_path, metrics)
+
+
+def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str | Path) -> Path:
+    """Export Ultralytics weights to an ONNX file (opset 17, static shape, no NMS)."""
+    ul = _ultralytics()
+    yolo = ul.YOLO(str(weights), task="detect")
+    size = list(imgsz) if not isinstance(imgsz, int) else imgsz
+    produced = Path(yolo.export(format="onnx", imgsz=size, opset=17, simplify=False, dynamic=False, device="cpu"))
+    out = Path(out_path)
+    if produced.resolve() != out.resolve():
+        shutil.copyfile(produced, out)
+    return out
+
+
+def validate(data: str | Path, model: str | Path, imgsz: int = 320, conf: float = 0.001, iou: float = 0.7) -> dict[str, float]:
+    """Precision, recall, mAP50 and mAP50-95 of ``model`` (.pt or .onnx) on the val split."""
+    ul = _ultralytics()
+    model = Path(model)
+    if not model.is_file():
+        raise FileNotFoundError(f"model file '{model}' not found")
+    yolo = ul.YOLO(str(model), task="detect")
+    res = yolo.val(data=str(Path(data).resolve()), imgsz=imgsz, batch=1 if model.suffix == ".onnx" else 16,
+                   conf=conf, iou=iou, device="cpu", plots=False, verbose=False, workers=0,
+                   project=tempfile.mkdtemp(prefix="scopepilot-val-"))
+    p, r, map50, map5095 = res.box.mean_results()
+    return {"precision": float(p), "recall": float(r), "mAP50": float(map50), "mAP50-95": float(map5095)}
+
+
+class UltralyticsDetector:
+    """Reference detector through Ultralytics' own predictor (.pt or .onnx).
+
+    Slower than :class:`~scopepilot.vision.onnx_detector.OnnxDetector`; used to validate
+    it and for models that have not been exported.
+    """
+
+    def __init__(self, model: str | Path, imgsz: int | Sequence[int] = 320, conf: float = 0.25, iou: float = 0.7) -> None:
+        ul = _ultralytics()
+        if not Path(model).is_file():
+            raise FileNotFoundError(f"model file '{model}' not found")
+        self._yolo = ul.YOLO(str(model), task="detect")
+        self.imgsz, self.conf, self.iou = imgsz, conf, iou
+        names = self._yolo.names
+        self._names = [names[i] for i in sorted(names)]
+
+    @property
+    def class_names(self) -> Sequence[str]:
+        return self._names
+
+    def detect(self, image_bgr: np.ndarray) -> list[Detection]:
+        image_bgr = validate_frame(image_bgr)
+        r = self._yolo.predict(image_bgr, imgsz=self.imgsz, conf=self.conf, iou=self.iou,
+                               device="cpu", verbose=False)[0]
+        xyxy = r.boxes.xyxy.cpu().numpy()
+        confs = r.boxes.conf.cpu().numpy()
+        cls = r.boxes.cls.cpu().numpy().astype(int)
+        return [Detection.from_xyxy(*map(float, b), float(c), int(k), self._names[int(k)])
+                for b, c, k in zip(xyxy, confs, cls)]
