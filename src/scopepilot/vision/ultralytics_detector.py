@@ -101,7 +101,7 @@ def train(
         data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
         device="cpu", pretrained=False, amp=False, plots=False, seed=seed, deterministic=True,
         project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
-        close_mosaic=max(1, epochs // 4),
+        close_mosaic=max(1, epochs // 4), cache="ram",
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")

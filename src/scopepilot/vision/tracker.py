@@ -1,0 +1,146 @@
+"""Run the perception pipeline over a frame source with the space-vector law in open loop.
+
+This is the engine of ``scopepilot track``: it reads frames, localizes tips (detector →
+Algorithm B → Eq. 14), computes the lens velocity the camera would be commanded
+(``scopepilot.control.space_vector``), draws the overlay, and writes one CSV row per tip
+per frame, flushed as it goes. A frame that cannot be read or processed becomes an empty
+row with its reason in ``status``; nothing computed before is lost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Literal
+
+import cv2
+import numpy as np
+
+from scopepilot.camera.pinhole import PinholeCamera
+from scopepilot.control.space_vector import SpaceVectorParams, image_tracking_velocity, tracking_weights
+from scopepilot.vision.detection import FrameError
+from scopepilot.vision.overlay import draw_overlay
+from scopepilot.vision.pipeline import FrameResult, TipPipeline
+from scopepilot.vision.sources import FrameSource
+from scopepilot.vision.track_csv import FrameCommand, TrackCsvWriter
+
+
+@dataclass
+class TrackSummary:
+    """Counts and timing of a ``track`` run."""
+
+    frames: int = 0
+    frames_with_tips: int = 0
+    bad_frames: int = 0
+    rows: int = 0
+    wall_s: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def command_for(result: FrameResult, camera: PinholeCamera, params: SpaceVectorParams,
+                mode: Literal["fused", "tips"] = "fused") -> FrameCommand:
+    """Open-loop lens velocity for one frame.
+
+    ``fused`` (seed 000): ``v = V_s(d) n`` of the Eq. 14 tracking point. ``tips`` (seed 001
+    E.1): ``Σ γ_i V_s(d_i) n_i`` over the tips, γ from ``params.weighting`` with the
+    fusion weights as priorities. No tracking point → ``v_track = 0``.
+    """
+    tp = result.tracking_point
+    if tp is None:
+        return FrameCommand(np.zeros(3), None)
+    d = float(math.hypot(tp.u - camera.u0, tp.v - camera.v0))
+    if mode == "fused":
+        v = image_tracking_velocity(camera, np.array([[tp.u, tp.v]]), np.array([1.0]), params)
+    else:
+        used = [(t, w) for t, w in zip(result.tips, tp.weights) if w > 0]
+        uv = np.array([[t.u, t.v] for t, _ in used])
+        gamma = tracking_weights(np.array([w for _, w in used]), None, len(used), params.weighting)
+        v = image_tracking_velocity(camera, uv, gamma, params)
+    return FrameCommand(np.asarray(v, dtype=float), d)
+
+
+def run_track(
+    source: FrameSource,
+    pipeline: TipPipeline,
+    csv_path: str | Path,
+    out_video: str | Path | None,
+    params: SpaceVectorParams,
+    hfov_rad: float,
+    mode: Literal["fused", "tips"] = "fused",
+    on_frame: Callable[[int], None] | None = None,
+    clock: Callable[[], float] | None = None,
+) -> TrackSummary:
+    """Process every frame of ``source``; see the module docstring.
+
+    Parameters
+    ----------
+    source : FrameSource
+    pipeline : TipPipeline
+    csv_path : path
+        Long-format CSV (:mod:`scopepilot.vision.track_csv`).
+    out_video : path, optional
+        Annotated video (mp4v); skipped when ``None``.
+    params : SpaceVectorParams
+        Speed profile (r, R, V_max, K) and weighting.
+    hfov_rad : float
+        Horizontal field of view (rad) of the camera, for the bearings.
+    mode : {"fused", "tips"}
+    on_frame : callable, optional
+        Called with the frame index after each frame (progress bar).
+    """
+    import time
+
+    clock = clock or time.perf_counter
+    summary = TrackSummary()
+    writer: cv2.VideoWriter | None = None
+    writer_size: tuple[int, int] | None = None
+    camera: PinholeCamera | None = None
+    csv_w = TrackCsvWriter(csv_path)
+    prof = params.profile
+    t0 = clock()
+    try:
+        for index, time_s, frame, note in source:
+            summary.frames += 1
+            result: FrameResult | None = None
+            command: FrameCommand | None = None
+            status = "ok"
+            try:
+                if frame is None:
+                    raise FrameError(note or "frame could not be read")
+                h, w = frame.shape[:2] if frame.ndim >= 2 else (0, 0)
+                if camera is None or (camera.width, camera.height) != (w, h):
+                    camera = PinholeCamera.from_hfov(w, h, hfov_rad) if w > 0 and h > 0 else camera
+                    csv_w.principal_point = (camera.u0, camera.v0) if camera else None
+                result = pipeline.process(frame)
+                command = command_for(result, camera, params, mode)
+            except (FrameError, cv2.error) as exc:
+                summary.bad_frames += 1
+                status = f"bad_frame: {exc}".replace("\n", " ")
+                result, command = None, None
+            csv_w.write_frame(index, time_s, result, command, status)
+            if result is not None and result.tips:
+                summary.frames_with_tips += 1
+            if out_video is not None and result is not None and camera is not None:
+                if writer is None:
+                    Path(out_video).parent.mkdir(parents=True, exist_ok=True)
+                    writer_size = (camera.width, camera.height)
+                    writer = cv2.VideoWriter(str(out_video), cv2.VideoWriter_fourcc(*"mp4v"), source.fps, writer_size)
+                    if not writer.isOpened():
+                        raise RuntimeError(f"annotated video '{out_video}' could not be opened for writing")
+                if (camera.width, camera.height) == writer_size:  # a video has one size; other frames are skipped
+                    writer.write(draw_overlay(frame.copy(), camera, result, command, prof.r_px, prof.R_px, prof.v_max))
+            if on_frame is not None:
+                on_frame(index)
+    finally:
+        summary.wall_s = clock() - t0
+        summary.rows = csv_w.rows
+        csv_w.close()
+        if writer is not None:
+            writer.release()
+        source.close()
+    return summary

@@ -1,0 +1,94 @@
+"""The ONNX Runtime backend: decoding against Ultralytics, accuracy on generated frames, bad models."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from scopepilot.vision import FrameError, ModelLoadError, OnnxDetector, load_detector
+from scopepilot.vision.onnx_detector import letterbox
+
+
+def _iou(a, b):
+    ax1, ay1, ax2, ay2 = a
+    bx1, by1, bx2, by2 = b
+    iw = max(0.0, min(ax2, bx2) - max(ax1, bx1))
+    ih = max(0.0, min(ay2, by2) - max(ay1, by1))
+    inter = iw * ih
+    return inter / ((ax2 - ax1) * (ay2 - ay1) + (bx2 - bx1) * (by2 - by1) - inter)
+
+
+def test_letterbox_geometry_matches_ultralytics_rule():
+    img = np.zeros((480, 640, 3), np.uint8)
+    out, gain, pad = letterbox(img, (256, 320))
+    assert out.shape == (256, 320, 3) and gain == (0.5, 0.5) and pad == (0.0, 8.0)
+    out, gain, pad = letterbox(np.zeros((1080, 1920, 3), np.uint8), (320, 320))
+    assert out.shape == (320, 320, 3) and pad == (0.0, 70.0)
+    assert out[0, 0].tolist() == [114, 114, 114]  # grey padding as in training
+
+
+def test_decoder_matches_ultralytics_predictions(shipped_model, frames):
+    ul = pytest.importorskip("ultralytics")
+    det = load_detector(shipped_model, conf=0.25, iou=0.7)
+    ref = ul.YOLO(str(shipped_model), task="detect")
+    n_boxes = 0
+    for f in frames:
+        ours = det.detect(f.image)
+        r = ref.predict(f.image, imgsz=list(det.input_hw), conf=0.25, iou=0.7, device="cpu", verbose=False)[0]
+        theirs = r.boxes.xyxy.numpy()
+        assert len(ours) == len(theirs)
+        order = np.argsort(-r.boxes.conf.numpy())
+        for d, k in zip(ours, order):
+            assert np.max(np.abs(np.array(d.xyxy) - theirs[k])) <= 1.0
+            assert d.class_id == int(r.boxes.cls[k])
+            assert d.confidence == pytest.approx(float(r.boxes.conf[k]), abs=1e-3)
+        n_boxes += len(ours)
+    assert n_boxes >= len(frames)  # the comparison saw real detections
+
+
+def test_shipped_model_finds_generated_tips(shipped_model, frames):
+    det = load_detector(shipped_model)
+    assert list(det.class_names) == ["grasper", "scissors"]
+    hits = total = 0
+    for f in frames:
+        found = det.detect(f.image)
+        for t in f.instruments:
+            total += 1
+            x1, y1 = t.box[0] - t.box[2] / 2, t.box[1] - t.box[3] / 2
+            truth = (x1, y1, x1 + t.box[2], y1 + t.box[3])
+            hits += any(_iou(d.xyxy, truth) > 0.5 and d.class_id == t.class_id for d in found)
+    assert hits / total >= 0.8
+
+
+def test_detector_is_picklable_for_worker_processes(shipped_model, frames):
+    det = load_detector(shipped_model)
+    clone = pickle.loads(pickle.dumps(det))
+    a, b = det.detect(frames[0].image), clone.detect(frames[0].image)
+    assert [d.xyxy for d in a] == [d.xyxy for d in b]
+
+
+def test_missing_and_wrong_model_files_give_clear_errors(tmp_path):
+    with pytest.raises(ModelLoadError, match="not found"):
+        OnnxDetector(tmp_path / "nope.onnx")
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"this is not an onnx graph")
+    with pytest.raises(ModelLoadError, match="could not be loaded"):
+        OnnxDetector(bad)
+
+
+def test_bad_frames_raise_frame_error(shipped_model):
+    det = load_detector(shipped_model)
+    for frame, msg in [(None, "None"), (np.zeros((0, 0, 3), np.uint8), "empty"),
+                       (np.zeros((48, 64), np.uint8), "H×W×3"), (np.zeros((48, 64, 3), np.float32), "uint8")]:
+        with pytest.raises(FrameError, match=msg):
+            det.detect(frame)
+
+
+def test_nan_outputs_are_dropped_not_turned_into_detections(shipped_model):
+    det = load_detector(shipped_model)
+    raw = np.zeros((6, 3), np.float32)
+    raw[:, 0] = [100, 100, 20, 20, 0.9, 0.1]
+    raw[:, 1] = [np.nan, 50, 20, 20, 0.95, 0.0]
+    raw[:, 2] = [200, 120, 30, 30, 0.1, 0.8]
+    out = det.decode(raw, (0.5, 0.5), (0.0, 8.0), (640, 480))
+    assert [(d.class_id, round(d.u), round(d.v)) for d in out] == [(0, 200, 184), (1, 400, 224)]

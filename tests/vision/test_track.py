@@ -1,0 +1,152 @@
+"""``scopepilot track`` end to end: CSV schema and content, overlay video, bad input, aborts."""
+
+import csv
+import math
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from scopepilot.cli import app
+from scopepilot.control.speed_profile import SpeedProfile
+from scopepilot.control.space_vector import SpaceVectorParams
+from scopepilot.vision import TipPipeline, load_detector
+from scopepilot.vision.sources import open_source
+from scopepilot.vision.synthetic import render_frame
+from scopepilot.vision.track_csv import COLUMNS
+from scopepilot.vision.tracker import run_track
+
+runner = CliRunner()
+PREFIX = "frame,time_s,n_tips,tip_index,class_id,class_name,confidence,u_px,v_px".split(",")
+
+
+def _write_video(path, frames, fps=30.0):
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (640, 480))
+    assert w.isOpened()
+    for f in frames:
+        w.write(f)
+    w.release()
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory, frames):
+    p = tmp_path_factory.mktemp("vid") / "in.mp4"
+    blank = np.full((480, 640, 3), (50, 60, 150), np.uint8)  # tissue only: no tip
+    _write_video(p, [f.image for f in frames[:6]] + [blank])
+    return p
+
+
+def test_track_video_writes_csv_and_annotated_video(tmp_path, video):
+    out, tips = tmp_path / "a.mp4", tmp_path / "t.csv"
+    res = runner.invoke(app, ["track", str(video), "--out", str(out), "--csv", str(tips),
+                              "--r", "40", "--R", "150", "--vmax", "0.1"])
+    assert res.exit_code == 0, res.output
+    header = tips.read_text().splitlines()[0].split(",")
+    assert header[: len(PREFIX)] == PREFIX and tuple(header) == COLUMNS
+    rows = _rows(tips)
+    assert sorted({int(r["frame"]) for r in rows}) == list(range(7))
+    last = [r for r in rows if r["frame"] == "6"]
+    assert len(last) == 1 and last[0]["n_tips"] == "0" and last[0]["u_px"] == "" and last[0]["status"] == "no_tips"
+    assert last[0]["cmd_speed_m_s"] == "0.000000"
+    prof = SpeedProfile(r_px=40, R_px=150, v_max=0.1)
+    for fr in range(6):
+        rs = [r for r in rows if r["frame"] == str(fr)]
+        assert all(int(r["n_tips"]) == len(rs) for r in rs) and len(rs) >= 1
+        r0 = rs[0]
+        if r0["track_u_px"]:
+            # the commanded speed is V_s(d) of the tracking point, the direction is unit, and its
+            # image-plane part points from the centre towards the tracking point
+            d = math.hypot(float(r0["track_u_px"]) - 320, float(r0["track_v_px"]) - 240)
+            assert float(r0["track_d_px"]) == pytest.approx(d, abs=1e-3)
+            assert float(r0["cmd_speed_m_s"]) == pytest.approx(prof.speed(d), abs=1e-6)
+            dvec = np.array([float(r0[c]) for c in ("cmd_dir_x", "cmd_dir_y", "cmd_dir_z")])
+            if d > 40:
+                assert np.linalg.norm(dvec) == pytest.approx(1.0, abs=1e-5)
+                off = np.array([float(r0["track_u_px"]) - 320, float(r0["track_v_px"]) - 240])
+                assert np.dot(dvec[:2], off) > 0 and dvec[2] < 0
+    cap = cv2.VideoCapture(str(out))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 7
+    cap.release()
+
+
+def test_tips_in_csv_match_generated_truth(tmp_path, frames):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), f.image)
+    tips = tmp_path / "t.csv"
+    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips)])
+    assert res.exit_code == 0, res.output
+    rows = [r for r in _rows(tips) if r["n_tips"] != "0"]
+    errs = []
+    for i, f in enumerate(frames):
+        found = [(float(r["u_px"]), float(r["v_px"])) for r in rows if int(r["frame"]) == i]
+        for t in f.instruments:
+            if t.clean and found:
+                errs.append(min(math.hypot(u - t.tip_uv[0], v - t.tip_uv[1]) for u, v in found))
+    assert len(errs) >= 15
+    assert np.median(errs) <= 1.5  # the detector's box, not Algorithm B, limits this
+
+
+def test_corrupt_and_unreadable_frames_are_recorded_not_fatal(tmp_path, frames):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "000.png"), frames[0].image)
+    (folder / "001.png").write_bytes(b"\x89PNG broken")
+    cv2.imwrite(str(folder / "002.png"), frames[1].image)
+    tips = tmp_path / "t.csv"
+    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips)])
+    assert res.exit_code == 0, res.output
+    rows = _rows(tips)
+    bad = [r for r in rows if r["frame"] == "1"]
+    assert len(bad) == 1 and bad[0]["n_tips"] == "0" and bad[0]["status"].startswith("bad_frame")
+    assert "001.png" in bad[0]["status"]
+    assert any(r["frame"] == "2" and r["n_tips"] != "0" for r in rows)
+
+
+@pytest.mark.parametrize("make, msg", [
+    (lambda p: p.write_bytes(b"not a video at all" * 100), "could not be opened"),
+    (lambda p: None, "not found"),
+])
+def test_unreadable_or_missing_video_is_a_clear_error(tmp_path, make, msg):
+    p = tmp_path / "clip.mp4"
+    make(p)
+    res = runner.invoke(app, ["track", str(p), "--csv", str(tmp_path / "t.csv")])
+    assert res.exit_code == 2 and msg in res.output
+
+
+def test_missing_or_wrong_model_is_a_clear_error(tmp_path, video):
+    res = runner.invoke(app, ["track", str(video), "--model", str(tmp_path / "x.onnx"), "--csv", str(tmp_path / "t.csv")])
+    assert res.exit_code == 2 and "not found" in res.output
+    wrong = tmp_path / "w.onnx"
+    wrong.write_text("garbage")
+    res = runner.invoke(app, ["track", str(video), "--model", str(wrong), "--csv", str(tmp_path / "t.csv")])
+    assert res.exit_code == 2 and "could not be loaded" in res.output
+
+
+class _AbortAfter:
+    """Wraps the real detector and raises on the n-th call (a user abort mid-video)."""
+
+    def __init__(self, det, n):
+        self.det, self.n, self.calls = det, n, 0
+        self.class_names = det.class_names
+
+    def detect(self, img):
+        self.calls += 1
+        if self.calls > self.n:
+            raise KeyboardInterrupt
+        return self.det.detect(img)
+
+
+def test_abort_mid_video_keeps_the_rows_already_computed(tmp_path, video):
+    tips = tmp_path / "t.csv"
+    pipe = TipPipeline(_AbortAfter(load_detector(), 3))
+    with pytest.raises(KeyboardInterrupt):
+        run_track(open_source(str(video)), pipe, tips, tmp_path / "a.mp4", SpaceVectorParams(), math.radians(70))
+    assert sorted({int(r["frame"]) for r in _rows(tips)}) == [0, 1, 2]
