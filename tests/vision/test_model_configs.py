@@ -34,9 +34,11 @@ def test_table_ii_darknet53_has_three_heads_at_80x60_40x30_20x15():
 
 
 def test_appendix_d2_yolov5s_focus_csp_at_608():
-    m, detect, shapes, _ = _head_shapes("yolov5s-appendix-d2", (608, 608))
+    # a small forward keeps the test fast; the grids at 608 follow from the strides
+    m, detect, shapes, _ = _head_shapes("yolov5s-appendix-d2", (64, 64))
     assert m.model[0].__class__.__name__ == "Focus"
-    assert [s[2] for s in shapes] == [76, 38, 19] and [s[1] for s in shapes] == [128, 256, 512]
+    assert [m.model[i].__class__.__name__ for i in (2, 4, 6)] == ["BottleneckCSP"] * 3
+    assert [608 // int(s) for s in m.stride] == [76, 38, 19] and [s[1] for s in shapes] == [128, 256, 512]
 
 
 def test_nano_default_is_small():

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from scopepilot.cli.app import app
@@ -16,17 +18,22 @@ console = Console()
 @app.command(
     "detect-eval",
     help=(
-        "Evaluate a tip detector (.onnx or .pt) on the validation split of an Ultralytics data.yaml "
-        "and print precision, recall, mAP50 and mAP50-95 (Ultralytics' validator). Needs the 'train' extra."
+        "Score a tip detector on the validation split of an Ultralytics data.yaml and print precision, "
+        "recall, mAP50 and mAP50-95. An .onnx model is scored through scopepilot's own ONNX Runtime "
+        "path (letterbox, decoding, NMS: what `track` runs), with Ultralytics' metric definitions; a .pt "
+        "model through Ultralytics' validator (needs the 'train' extra)."
     ),
 )
 def detect_eval(
     data: Path = typer.Option(..., "--data", help="Ultralytics data.yaml."),
-    model: Path = typer.Option(None, "--model", help="Detector file; default: the shipped ONNX model."),
-    imgsz: int = typer.Option(0, "--imgsz", min=0, help="Input size (px); 0 = the ONNX model's own (largest side)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Detector (.onnx or .pt); default: the shipped ONNX model."),
+    split: str = typer.Option("val", "--split", help="Data split to score."),
+    conf: float = typer.Option(0.001, "--conf", min=0.0, max=1.0, help="Confidence threshold (low for mAP)."),
+    iou: float = typer.Option(0.7, "--iou", min=0.01, max=1.0, help="NMS IoU threshold."),
+    imgsz: int = typer.Option(320, "--imgsz", min=32, help="Input size for .pt models (px)."),
 ) -> None:
     from scopepilot.vision import SHIPPED_MODEL, ModelLoadError, OnnxDetector
-    from scopepilot.vision.ultralytics_detector import validate
+    from scopepilot.vision.evaluation import class_names_match, evaluate_detector
 
     model = model or SHIPPED_MODEL
     if not data.is_file():
@@ -35,15 +42,29 @@ def detect_eval(
     if not model.is_file():
         console.print(f"[red]error:[/red] model file '{model}' not found")
         raise typer.Exit(2)
-    size = imgsz
-    if model.suffix == ".onnx":
+    if model.suffix == ".pt":
+        from scopepilot.vision.ultralytics_detector import validate
+
+        m = validate(data, model, imgsz=imgsz, conf=conf, iou=iou)
+    else:
         try:
-            size = size or max(OnnxDetector(model).input_hw)
+            det = OnnxDetector(model, conf=conf, iou=iou)
         except ModelLoadError as exc:
             console.print(f"[red]error:[/red] {exc}")
             raise typer.Exit(2) from exc
-    m = validate(data, model, imgsz=size or 320)
-    table = Table(title=f"{model.name} on {data}")
+        other = class_names_match(det, data)
+        if other is not None:
+            console.print(f"[yellow]warning:[/yellow] data classes {list(other)} differ from the model's {list(det.class_names)}")
+        cols = [TextColumn("[bold]detect-eval"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+        try:
+            with Progress(*cols, console=Console(stderr=True)) as progress:
+                task = progress.add_task("images", total=None)
+                res = evaluate_detector(det, data, split, on_image=lambda i, n: progress.update(task, completed=i, total=n))
+        except ValueError as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            raise typer.Exit(2) from exc
+        m = res.as_dict()
+    table = Table(title=f"{model.name} on {data} ({split})")
     for k in ("precision", "recall", "mAP50", "mAP50-95"):
         table.add_column(k, justify="right")
     table.add_row(*(f"{m[k]:.3f}" for k in ("precision", "recall", "mAP50", "mAP50-95")))

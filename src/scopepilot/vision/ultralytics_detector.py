@@ -105,12 +105,22 @@ def train(
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
-    metrics = validate(data, onnx_path, imgsz=max(np.atleast_1d(export_imgsz or imgsz)))
+    # score the exported file through the inference path `track` uses (Ultralytics' own
+    # validator cannot feed a rectangular static ONNX input)
+    from scopepilot.vision.evaluation import evaluate_detector  # noqa: PLC0415
+    from scopepilot.vision.onnx_detector import OnnxDetector  # noqa: PLC0415
+
+    metrics = evaluate_detector(OnnxDetector(onnx_path, conf=0.001, iou=0.7), data).as_dict()
     return TrainResult(best, onnx_path, metrics)
 
 
-def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str | Path) -> Path:
-    """Export Ultralytics weights to an ONNX file (opset 17, static shape, no NMS)."""
+def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str | Path, fp16_weights: bool = True) -> Path:
+    """Export Ultralytics weights to an ONNX file (opset 17, static shape, no NMS).
+
+    With ``fp16_weights`` the float32 weights are stored as float16 followed by a Cast to
+    float32 (:func:`store_weights_fp16`): half the file size, and the same float32
+    arithmetic at run time, since ONNX Runtime folds the casts when it loads the model.
+    """
     ul = _ultralytics()
     yolo = ul.YOLO(str(weights), task="detect")
     size = list(imgsz) if not isinstance(imgsz, int) else imgsz
@@ -118,11 +128,43 @@ def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str |
     out = Path(out_path)
     if produced.resolve() != out.resolve():
         shutil.copyfile(produced, out)
+    if fp16_weights:
+        store_weights_fp16(out)
     return out
 
 
+def store_weights_fp16(path: str | Path, min_elements: int = 16) -> None:
+    """Rewrite an ONNX file in place with its large float32 initializers stored as float16.
+
+    Each such initializer ``W`` becomes ``W_fp16`` plus a node ``Cast(W_fp16) -> W``, so the
+    graph, its inputs and outputs stay float32 (metadata such as class names is kept).
+    """
+    import onnx  # noqa: PLC0415  (export-time dependency only)
+    from onnx import TensorProto, helper, numpy_helper  # noqa: PLC0415
+
+    model = onnx.load(str(path))
+    graph = model.graph
+    keep, casts = [], []
+    for init in graph.initializer:
+        if init.data_type == TensorProto.FLOAT and int(np.prod(init.dims)) >= min_elements:
+            arr = numpy_helper.to_array(init).astype(np.float16)
+            half = numpy_helper.from_array(arr, name=init.name + "_fp16")
+            keep.append(half)
+            casts.append(helper.make_node("Cast", [half.name], [init.name], to=TensorProto.FLOAT,
+                                          name=init.name + "_cast"))
+        else:
+            keep.append(init)
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    nodes = casts + list(graph.node)  # casts first keeps the node list topologically sorted
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+
+
 def validate(data: str | Path, model: str | Path, imgsz: int = 320, conf: float = 0.001, iou: float = 0.7) -> dict[str, float]:
-    """Precision, recall, mAP50 and mAP50-95 of ``model`` (.pt or .onnx) on the val split."""
+    """Precision, recall, mAP50 and mAP50-95 of ``model`` (.pt, or a square .onnx) by Ultralytics' validator."""
     ul = _ultralytics()
     model = Path(model)
     if not model.is_file():
