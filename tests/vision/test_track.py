@@ -29,6 +29,10 @@ def _write_video(path, frames, fps=30.0):
     w.release()
 
 
+def _text(res):
+    return " ".join(res.output.split())  # rich wraps long messages
+
+
 def _rows(path):
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
@@ -118,16 +122,16 @@ def test_unreadable_or_missing_video_is_a_clear_error(tmp_path, make, msg):
     p = tmp_path / "clip.mp4"
     make(p)
     res = runner.invoke(app, ["track", str(p), "--csv", str(tmp_path / "t.csv")])
-    assert res.exit_code == 2 and msg in res.output
+    assert res.exit_code == 2 and msg in _text(res)
 
 
 def test_missing_or_wrong_model_is_a_clear_error(tmp_path, video):
     res = runner.invoke(app, ["track", str(video), "--model", str(tmp_path / "x.onnx"), "--csv", str(tmp_path / "t.csv")])
-    assert res.exit_code == 2 and "not found" in res.output
+    assert res.exit_code == 2 and "not found" in _text(res)
     wrong = tmp_path / "w.onnx"
     wrong.write_text("garbage")
     res = runner.invoke(app, ["track", str(video), "--model", str(wrong), "--csv", str(tmp_path / "t.csv")])
-    assert res.exit_code == 2 and "could not be loaded" in res.output
+    assert res.exit_code == 2 and "could not be loaded" in _text(res)
 
 
 class _AbortAfter:
