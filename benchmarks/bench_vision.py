@@ -36,6 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--model", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3, help="runs of the track loop")
     args = ap.parse_args(argv)
 
     from scopepilot.control.space_vector import SpaceVectorParams
@@ -49,7 +50,8 @@ def main(argv: list[str] | None = None) -> None:
     pipe = TipPipeline(det)
     frames = _frames(min(args.frames, 60))
     print(f"model {det.model_path.name}  input {det.input_hw[1]}x{det.input_hw[0]}  threads {args.threads}  "
-          f"cpu cores {os.cpu_count()}  frames 640x480")
+          f"cpu cores {os.cpu_count()}  frames 640x480  load average {os.getloadavg()[0]:.2f} "
+          "(other processes on a shared machine slow every figure)")
     for f in frames[:10]:  # warm-up
         pipe.process(f)
     t_det, t_alg, t_all = [], [], []
@@ -76,10 +78,13 @@ def main(argv: list[str] | None = None) -> None:
         for i in range(args.frames):
             w.write(frames[i % len(frames)])
         w.release()
-        s = run_track(open_source(str(vid)), pipe, Path(tmp) / "t.csv", Path(tmp) / "a.mp4",
-                      SpaceVectorParams(), math.radians(70))
-        print(f"track loop (decode+perception+command+overlay+mp4+csv): {s.frames} frames in {s.wall_s:.2f} s "
-              f"= {s.fps:.1f} frames/s")
+        fps = []
+        for _ in range(args.repeats):
+            s = run_track(open_source(str(vid)), pipe, Path(tmp) / "t.csv", Path(tmp) / "a.mp4",
+                          SpaceVectorParams(), math.radians(70))
+            fps.append(s.fps)
+        print(f"track loop (decode+perception+command+overlay+mp4+csv), {s.frames} frames x {args.repeats}: "
+              f"median {np.median(fps):.1f} frames/s, min {min(fps):.1f}, max {max(fps):.1f}")
         cmd = [sys.executable, "-c", "from scopepilot.cli import main; main()", "track", str(vid),
                "--out", str(Path(tmp) / "b.mp4"), "--csv", str(Path(tmp) / "b.csv")]
         if args.model:

@@ -59,7 +59,7 @@ def train(
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
         result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
-                             export_imgsz=exp, on_epoch=lambda e, n: progress.update(task, completed=e))
+                             export_imgsz=exp, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
     m = result.metrics
     console.print(f"weights {result.weights}\nonnx    {result.onnx}")
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")

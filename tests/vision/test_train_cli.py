@@ -1,0 +1,28 @@
+"""``scopepilot train`` builds from a yaml offline and exports an ONNX file the ONNX backend reads."""
+
+import pytest
+from typer.testing import CliRunner
+
+from scopepilot.cli import app
+from scopepilot.vision import OnnxDetector
+from scopepilot.vision.synthetic import write_yolo_dataset
+
+
+def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
+    pytest.importorskip("ultralytics")
+    data = write_yolo_dataset(tmp_path / "d", 8, 4, seed=3)
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--epochs", "1", "--imgsz", "64",
+                                   "--export-imgsz", "64,96", "--batch", "4", "--workers", "0", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    det = OnnxDetector(out / "best.onnx")
+    assert det.input_hw == (64, 96) and list(det.class_names) == ["grasper", "scissors"]
+    assert "mAP50" in res.output
+
+
+def test_train_rejects_bad_arguments(tmp_path):
+    res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "none.yaml")])
+    assert res.exit_code == 2 and "not found" in res.output
+    data = write_yolo_dataset(tmp_path / "d", 1, 1)
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--export-imgsz", "100,50"])
+    assert res.exit_code == 2 and "multiples of 32" in " ".join(res.output.split())
