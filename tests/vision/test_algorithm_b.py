@@ -1,5 +1,6 @@
 """Algorithm B on generated images with known tip barycenters (DESIGN.md §4)."""
 
+import cv2
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -88,3 +89,31 @@ def test_crop_is_clipped_to_the_image():
 def test_config_rejects_bad_parameters(kwargs, message):
     with pytest.raises(ValidationError, match=message):
         AlgorithmBConfig(**kwargs)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FRAME = render_frame(11, n_instruments=1, gain=1.0)
+_T = _FRAME.instruments[0]
+_DET = Detection(*_T.box, 0.9, _T.class_id, _T.class_name)
+
+
+@settings(max_examples=25, deadline=None)
+@given(dx=st.integers(-40, 40), dy=st.integers(-40, 40))
+def test_barycenter_moves_with_the_image(dx, dy):
+    """Shifting image and box by whole pixels shifts the barycenter by the same amount."""
+    h, w = _FRAME.image.shape[:2]
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    shifted = cv2.warpAffine(_FRAME.image, m, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    det = Detection(_DET.u + dx, _DET.v + dy, _DET.w, _DET.h, 0.9, _DET.class_id, _DET.class_name)
+    a, b = locate_tip(_FRAME.image, _DET), locate_tip(shifted, det)
+    assert (b.u - a.u, b.v - a.v) == pytest.approx((dx, dy), abs=1e-9)
+
+
+def test_barycenter_mirrors_with_the_image():
+    w = _FRAME.image.shape[1]
+    mirrored = np.ascontiguousarray(_FRAME.image[:, ::-1])
+    det = Detection(w - _DET.u, _DET.v, _DET.w, _DET.h, 0.9, _DET.class_id, _DET.class_name)
+    a, b = locate_tip(_FRAME.image, _DET), locate_tip(mirrored, det)
+    assert b.u == pytest.approx(w - 1 - a.u, abs=1e-9) and b.v == pytest.approx(a.v, abs=1e-9)

@@ -154,3 +154,42 @@ def test_abort_mid_video_keeps_the_rows_already_computed(tmp_path, video):
     with pytest.raises(KeyboardInterrupt):
         run_track(open_source(str(video)), pipe, tips, tmp_path / "a.mp4", SpaceVectorParams(), math.radians(70))
     assert sorted({int(r["frame"]) for r in _rows(tips)}) == [0, 1, 2]
+
+
+def test_config_file_sets_algorithm_b_fusion_and_speed(tmp_path, frames):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    dim = np.clip(frames[2].image.astype(float) * 0.6, 0, 255).astype(np.uint8)  # light change
+    cv2.imwrite(str(folder / "000.png"), dim)
+    cfg = tmp_path / "c.yaml"
+    rows = {}
+    for name, ab in (("fixed", "fixed"), ("otsu", "otsu")):
+        cfg.write_text(
+            "perception:\n"
+            f"  algorithm_b: {{threshold: {ab}}}\n"
+            "  fusion: {confidence_floor: 0.0, class_weights: {scissors: 0.0}}\n"
+            "space_vector:\n  profile: {kind: linear, r_px: 10, R_px: 400, v_max: 0.05}\n")
+        tips = tmp_path / f"{name}.csv"
+        res = runner.invoke(app, ["track", str(folder), "--csv", str(tips), "--config", str(cfg)])
+        assert res.exit_code == 0, res.output
+        rows[name] = _rows(tips)
+    assert all(r["low_quality"] == "1" for r in rows["fixed"])  # the dim metal falls under tr_min
+    assert all(r["low_quality"] == "0" for r in rows["otsu"])
+    # scissors carry no weight: the tracking point is the confidence-weighted mean of the graspers
+    tips = rows["otsu"]
+    graspers = [r for r in tips if r["class_name"] == "grasper"]
+    if not graspers:
+        assert tips[0]["track_u_px"] == "" and tips[0]["cmd_speed_m_s"] == "0.000000"
+    else:
+        w = np.array([float(r["confidence"]) for r in graspers])
+        u = np.array([float(r["u_px"]) for r in graspers])
+        assert float(tips[0]["track_u_px"]) == pytest.approx(float(w @ u / w.sum()), abs=2e-3)
+        d = float(tips[0]["track_d_px"])
+        assert float(tips[0]["cmd_speed_m_s"]) == pytest.approx(0.05 * min(max((d - 10) / 390, 0), 1), abs=1e-6)
+
+
+def test_invalid_config_is_a_clear_error(tmp_path, video):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("perception:\n  algorithm_b: {k_size: 4}\n")
+    res = runner.invoke(app, ["track", str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
+    assert res.exit_code == 2 and "k_size must be odd" in _text(res)
