@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--model", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3, help="runs of the track loop")
+    ap.add_argument("--spin", action="store_true", help="busy-waiting ONNX Runtime threads")
     args = ap.parse_args(argv)
 
     from scopepilot.control.space_vector import SpaceVectorParams
@@ -46,11 +47,11 @@ def main(argv: list[str] | None = None) -> None:
     from scopepilot.vision.sources import open_source
     from scopepilot.vision.tracker import run_track
 
-    det = load_detector(args.model, threads=args.threads)
+    det = load_detector(args.model, threads=args.threads, spin=args.spin)
     pipe = TipPipeline(det)
     frames = _frames(min(args.frames, 60))
     print(f"model {det.model_path.name}  input {det.input_hw[1]}x{det.input_hw[0]}  threads {args.threads}  "
-          f"cpu cores {os.cpu_count()}  frames 640x480  load average {os.getloadavg()[0]:.2f} "
+          f"spin {args.spin}  cpu cores {os.cpu_count()}  frames 640x480  load average {os.getloadavg()[0]:.2f} "
           "(other processes on a shared machine slow every figure)")
     for f in frames[:10]:  # warm-up
         pipe.process(f)
@@ -89,6 +90,7 @@ def main(argv: list[str] | None = None) -> None:
                "--out", str(Path(tmp) / "b.mp4"), "--csv", str(Path(tmp) / "b.csv")]
         if args.model:
             cmd += ["--model", str(args.model)]
+        cmd += ["--threads", str(args.threads)] + (["--spin"] if args.spin else [])
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "PYTHONPATH": "src"})
         wall = time.perf_counter() - t0

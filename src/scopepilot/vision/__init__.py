@@ -20,7 +20,9 @@ from scopepilot.vision.pipeline import FrameResult, PerceptionConfig, TipPipelin
 SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
 
 
-def load_detector(model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2) -> OnnxDetector:
+def load_detector(
+    model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2, spin: bool = False
+) -> OnnxDetector:
     """The ONNX Runtime tip detector.
 
     Parameters
@@ -31,13 +33,16 @@ def load_detector(model_path: str | Path | None = None, conf: float = 0.25, iou:
         Confidence and NMS IoU thresholds.
     threads : int
         ONNX Runtime intra-op threads. Use 1 per worker when running many processes.
+    spin : bool
+        Busy-waiting worker threads: faster on an idle CPU, much slower on a shared one
+        (see :class:`OnnxDetector`).
 
     Raises
     ------
     ModelLoadError
         When the file is missing or is not a YOLO detection export.
     """
-    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads)
+    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads, spin=spin)
 
 
 __all__ = [

@@ -83,6 +83,10 @@ class OnnxDetector:
         Most detections kept per frame.
     threads : int
         ONNX Runtime intra-op threads (2 on the project's 2-core target).
+    spin : bool
+        Let idle ONNX Runtime worker threads busy-wait. Fastest on an otherwise idle CPU
+        (8.4 vs 11.6 ms per frame with 2 threads on the 2-core target), but 2–3× slower
+        when another process holds a core (27 vs 14 ms), so off by default.
     class_names : sequence of str, optional
         Overrides the names stored in the model's metadata.
     """
@@ -95,11 +99,15 @@ class OnnxDetector:
         max_det: int = 300,
         threads: int = 2,
         class_names: Sequence[str] | None = None,
+        spin: bool = False,
     ) -> None:
         if not 0.0 <= conf <= 1.0 or not 0.0 < iou <= 1.0:
             raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
         self.model_path = Path(model_path)
         self.conf, self.iou, self.max_det, self.threads = float(conf), float(iou), int(max_det), int(threads)
+        if self.threads < 1:
+            raise ValueError(f"onnx detector: threads must be >= 1, got {threads}")
+        self.spin = bool(spin)
         self._override_names = list(class_names) if class_names is not None else None
         self._open()
 
@@ -117,6 +125,7 @@ class OnnxDetector:
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if self.spin else "0")
         try:
             self._session = ort.InferenceSession(str(p), sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises several unrelated types for a bad file
