@@ -80,6 +80,8 @@ def tracking_weights(priority: np.ndarray | None, confidence: np.ndarray | None,
         return np.zeros(0)
     if weighting == "equal":
         return np.full(n, 1.0 / n)
+    if weighting != "priority":
+        raise ValueError(f"weighting: unknown {weighting!r}; choose 'equal' or 'priority'")
     w = np.ones(n)
     if priority is not None:
         w = w * np.asarray(priority, dtype=float)
@@ -108,13 +110,19 @@ def tracking_velocity(cam_rays: np.ndarray, d_px: np.ndarray, gamma: np.ndarray,
     profile : SpeedProfile
         ``V_s``.
     """
-    n = len(d_px)
-    if n == 0:
-        return np.zeros(3)
-    speeds = profile.speeds(d_px)
-    if not np.any(speeds):
-        return np.zeros(3)  # every tip inside r: the dead zone keeps the image still
-    return (np.asarray(gamma) * speeds) @ directions(cam_rays)
+    vx = vy = vz = 0.0
+    # A few instruments at 500 Hz: a plain loop over tips beats array calls here.
+    for (x, y, z), d, g in zip(np.asarray(cam_rays).tolist(), np.asarray(d_px).tolist(),
+                               np.asarray(gamma).tolist()):
+        speed = profile.speed(d)  # zero inside r: the dead zone keeps the image still
+        rho2 = x * x + y * y
+        if speed == 0.0 or g == 0.0 or rho2 == 0.0:
+            continue
+        k = g * speed / (math.sqrt(rho2) * math.sqrt(rho2 + z * z))  # γ_i V_s(d_i) / s_i
+        vx += k * x * z
+        vy += k * y * z
+        vz -= k * rho2
+    return np.array([vx, vy, vz])
 
 
 def image_tracking_velocity(camera: PinholeCamera, tips_uv: np.ndarray, gamma: np.ndarray,

@@ -1,0 +1,83 @@
+"""``scopepilot simulate``: run scenarios closed loop on a simulated arm."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from scopepilot.cli.app import app
+
+console = Console(stderr=True)
+
+
+@app.command(help="""Run a scenario closed loop on the simulated robot and write its results.
+
+Writes into --out: metrics.json, timeseries.csv (one row per control step), PNG figures
+(pixel distance vs time, tip paths in the image, lens path in 3-D, joints) and
+report.html. --scenario all runs the six scenarios of seed 001 Appendix F (F2, IV-A,
+IV-B, IV-C, IV-D, IV-E) into one sub-folder each.""")
+def simulate(
+    scenario: str = typer.Option("IV-D", "--scenario", "-s",
+                                 help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E, or 'all'."),
+    scenario_file: Optional[Path] = typer.Option(None, "--scenario-file", "-f",
+                                                 help="Your own scenario YAML (overrides --scenario)."),
+    robot: Optional[str] = typer.Option(None, "--robot", "-r",
+                                        help="ur3 or mycobot_pro600 (default: the scenario's robot)."),
+    out: Path = typer.Option(Path("runs/sim"), "--out", "-o", help="Output folder."),
+    duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
+    dt: Optional[float] = typer.Option(None, help="Override the control step (s); default 0.002."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+) -> None:
+    from scopepilot.sim.loop import ClosedLoopSimulator
+    from scopepilot.sim.output import write_run
+    from scopepilot.sim.scenario import BUILTIN_SCENARIOS, ScenarioError, builtin_scenario, load_scenario
+
+    try:
+        if scenario_file is not None:
+            jobs = [(load_scenario(scenario_file), out)]
+        elif scenario == "all":
+            jobs = [(builtin_scenario(name), out / name) for name in BUILTIN_SCENARIOS]
+        else:
+            jobs = [(builtin_scenario(scenario), out)]
+        if duration is not None or dt is not None:
+            update = {k: v for k, v in (("duration", duration), ("dt", dt)) if v is not None}
+            jobs = [(type(sc).model_validate({**sc.model_dump(), **update}), o) for sc, o in jobs]
+        sims = [(ClosedLoopSimulator(sc, robot=robot), o) for sc, o in jobs]
+    except (ScenarioError, ValueError) as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(code=2)
+
+    summary = []
+    failed = False
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
+        for sim, folder in sims:
+            task = progress.add_task(f"{sim.scenario.name} on {sim.robot.name}", total=None)
+            result = sim.run(progress=lambda done, total, task=task: progress.update(task, completed=done, total=total))
+            paths = write_run(result, folder, with_figures=figures)
+            for w in result.warnings:
+                progress.console.print(f"[yellow]warning[/yellow] {sim.scenario.name}: {w}")
+            if result.error:
+                failed = True
+                progress.console.print(f"[red]run failed[/red] {sim.scenario.name}: {result.error} "
+                                       f"(partial results in {folder})")
+            summary.append((result.metrics, paths["report"]))
+
+    table = Table(title="scopepilot simulate")
+    for col in ("scenario", "robot", "pixel error mean (px)", "inside R", "in view", "RCM error max (m)",
+                "unreachable", "real-time ×"):
+        table.add_column(col)
+    for m, _ in summary:
+        table.add_row(m["scenario"], m["robot"], f"{m['pixel_error_mean_px']:.1f}", f"{m['inside_R_fraction']:.3f}",
+                      f"{m['in_view_fraction']:.3f}", f"{m['rcm_error_max_m']:.1e}", str(m["unreachable_steps"]),
+                      f"{m['realtime_factor']:.1f}")
+    Console().print(table)
+    for _, report in summary:
+        print(f"report: {report}")
+    if failed:
+        raise typer.Exit(code=1)

@@ -1,0 +1,67 @@
+"""What a controller sees and what it returns. The same types serve simulator, video and robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scopepilot.control.depth import ZoomMode
+
+
+@dataclass(frozen=True)
+class TipObservation:
+    """Instrument tips at one instant.
+
+    Attributes
+    ----------
+    uv : (N, 2) array
+        Pixel positions (px). Undetected tips are absent, never NaN.
+    cam_p : (N, 3) array or None
+        Camera-frame positions (m) when known (geometric simulation); ``None`` with vision.
+    confidence : (N,) array or None
+        Detection confidences in [0, 1].
+    priority : (N,) array or None
+        Class priorities (≥ 0) for the γ weights.
+    """
+
+    uv: np.ndarray
+    cam_p: np.ndarray | None = None
+    confidence: np.ndarray | None = None
+    priority: np.ndarray | None = None
+
+    @property
+    def count(self) -> int:
+        return len(self.uv)
+
+
+@dataclass(frozen=True)
+class ScopeState:
+    """Where the scope is (base frame, SI)."""
+
+    base_R_cam: np.ndarray  # camera orientation (3×3)
+    z_eef: np.ndarray  # shaft axis into the patient
+    insertion: float  # l (m)
+    tissue_distance: float  # r(θ, φ): RCM to tissue along the shaft (m)
+    psi: float  # roll (rad)
+    psi_ref: float  # roll reference ψ_ref (rad)
+
+
+@dataclass(frozen=True)
+class ControllerMemory:
+    """The little state a controller carries from one step to the next (hysteresis)."""
+
+    zoom: ZoomMode = "hold"
+
+
+@dataclass(frozen=True)
+class LensCommand:
+    """A controller's output: lens velocity and roll, plus the terms for logging."""
+
+    p_cam_dot: np.ndarray  # lens velocity, base frame (m/s)
+    psi_target: float | None  # absolute roll target (rad), or
+    psi_rate: float | None  # roll rate (rad/s)
+    v_track_cam: np.ndarray  # lateral tracking velocity in {cam} (m/s)
+    axial_speed: float  # V_c along +z_EEF (m/s)
+    tracking_point_uv: np.ndarray  # fused tracking point (px), NaN when no tip
+    memory: ControllerMemory

@@ -1,0 +1,262 @@
+"""Compiled kinematics kernels: D-H forward kinematics, Jacobian, closed-form UR-type IK.
+
+Written as plain loops over floats so that numba compiles them (``njit``); without
+numba the same functions run as ordinary Python, slower but identical. The control
+loop runs at 500 Hz on a real arm, which is why these are compiled.
+
+``dh`` is the packed table of :class:`scopepilot.robot.dh.DHRobot`: rows α, a, d, offset.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba is a dependency; the fallback keeps the package importable without it.
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only without numba
+
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _link(alpha, a, d, theta, out):
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    out[0, 0] = ct
+    out[0, 1] = -st * ca
+    out[0, 2] = st * sa
+    out[0, 3] = a * ct
+    out[1, 0] = st
+    out[1, 1] = ct * ca
+    out[1, 2] = -ct * sa
+    out[1, 3] = a * st
+    out[2, 0] = 0.0
+    out[2, 1] = sa
+    out[2, 2] = ca
+    out[2, 3] = d
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(cache=True)
+def _mul(A, B, out):
+    """out = A·B for 4×4 rigid transforms (last row 0 0 0 1); out may not alias A or B."""
+    for r in range(3):
+        a0, a1, a2, a3 = A[r, 0], A[r, 1], A[r, 2], A[r, 3]
+        for c in range(4):
+            out[r, c] = a0 * B[0, c] + a1 * B[1, c] + a2 * B[2, c]
+        out[r, 3] += a3
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(cache=True)
+def fkine_all(dh, q):
+    """Frames 0…6 in the base frame, (7, 4, 4)."""
+    out = np.zeros((7, 4, 4))
+    for k in range(4):
+        out[0, k, k] = 1.0
+    A = np.empty((4, 4))
+    for i in range(6):
+        _link(dh[0, i], dh[1, i], dh[2, i], q[i] + dh[3, i], A)
+        _mul(out[i], A, out[i + 1])
+    return out
+
+
+@njit(cache=True)
+def fkine(dh, q):
+    """Flange pose base_T_6 (4, 4)."""
+    T = np.eye(4)
+    A = np.empty((4, 4))
+    tmp = np.empty((4, 4))
+    for i in range(6):
+        _link(dh[0, i], dh[1, i], dh[2, i], q[i] + dh[3, i], A)
+        _mul(T, A, tmp)
+        T[:, :] = tmp
+    return T
+
+
+@njit(cache=True)
+def jacobian(dh, q):
+    """Geometric Jacobian of frame 6 in the base frame, rows [v; ω]."""
+    F = fkine_all(dh, q)
+    J = np.zeros((6, 6))
+    o6 = F[6, :3, 3]
+    for i in range(6):
+        z = F[i, :3, 2]
+        r = o6 - F[i, :3, 3]
+        J[0, i] = z[1] * r[2] - z[2] * r[1]
+        J[1, i] = z[2] * r[0] - z[0] * r[2]
+        J[2, i] = z[0] * r[1] - z[1] * r[0]
+        J[3, i] = z[0]
+        J[4, i] = z[1]
+        J[5, i] = z[2]
+    return J
+
+
+@njit(cache=True)
+def _inv_link(alpha, a, d, theta, out):
+    """Inverse of one D-H link transform: ``[Rᵀ, −Rᵀp]`` of a rigid transform."""
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    # Rows of Rᵀ are the columns of R = [[ct, −st·ca, st·sa], [st, ct·ca, −ct·sa], [0, sa, ca]].
+    out[0, 0] = ct
+    out[0, 1] = st
+    out[0, 2] = 0.0
+    out[1, 0] = -st * ca
+    out[1, 1] = ct * ca
+    out[1, 2] = sa
+    out[2, 0] = st * sa
+    out[2, 1] = -ct * sa
+    out[2, 2] = ca
+    # p = (a·ct, a·st, d)
+    out[0, 3] = -a
+    out[1, 3] = -d * sa
+    out[2, 3] = -d * ca
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(cache=True)
+def _wrap_near(q, ref, lo, hi):
+    """The value q + 2πk inside [lo, hi] nearest ref; NaN when none is inside."""
+    best = math.nan
+    best_dist = math.inf
+    base = q + TWO_PI * round((ref - q) / TWO_PI)
+    for k in range(-2, 3):
+        c = base + TWO_PI * k
+        if lo - 1e-12 <= c <= hi + 1e-12:
+            dist = abs(c - ref)
+            if dist < best_dist:
+                best_dist = dist
+                best = c
+    return best
+
+
+@njit(cache=True)
+def ik_branches(dh, qlim, T, q_near):
+    """All 8 closed-form branches for a UR-type arm; returns (sols (8, 6), valid (8,))."""
+    d1 = dh[2, 0]
+    a2 = dh[1, 1]
+    a3 = dh[1, 2]
+    d4 = dh[2, 3]
+    d6 = dh[2, 5]
+    sols = np.zeros((8, 6))
+    ok = np.zeros(8, dtype=np.bool_)
+    px, py = T[0, 3], T[1, 3]
+    # Wrist centre (origin of frame 5): back off d6 along the flange z axis.
+    wx = px - d6 * T[0, 2]
+    wy = py - d6 * T[1, 2]
+    rho = math.hypot(wx, wy)
+    if rho < abs(d4) or rho == 0.0:
+        return sols, ok
+    psi = math.atan2(wy, wx)
+    phi = math.asin(d4 / rho)
+    work = np.empty((6, 4, 4))  # one allocation for every scratch matrix
+    Ainv1, Ainv5, Ainv6, M1, M2, T14 = work[0], work[1], work[2], work[3], work[4], work[5]
+    theta = np.empty(6)
+    k = 0
+    for i1 in range(2):
+        t1 = psi + phi if i1 == 0 else psi + math.pi - phi
+        s1, c1 = math.sin(t1), math.cos(t1)
+        c5 = (px * s1 - py * c1 - d4) / d6
+        if abs(c5) > 1.0 + 1e-9:
+            k += 4
+            continue
+        c5 = min(1.0, max(-1.0, c5))
+        # z1ᵀ·R06 = [s5 c6, −s5 s6, c5]
+        r0 = s1 * T[0, 0] - c1 * T[1, 0]
+        r1 = s1 * T[0, 1] - c1 * T[1, 1]
+        for i5 in range(2):
+            t5 = math.acos(c5) if i5 == 0 else -math.acos(c5)
+            s5 = math.sin(t5)
+            if abs(s5) < 1e-10:
+                t6 = q_near[5] + dh[3, 5]  # wrist singular: θ6 free, keep the current one
+            else:
+                t6 = math.atan2(-r1 / s5, r0 / s5)
+            _inv_link(dh[0, 0], dh[1, 0], d1, t1, Ainv1)
+            _inv_link(dh[0, 4], dh[1, 4], dh[2, 4], t5, Ainv5)
+            _inv_link(dh[0, 5], dh[1, 5], d6, t6, Ainv6)
+            _mul(Ainv1, T, M1)
+            _mul(M1, Ainv6, M2)
+            _mul(M2, Ainv5, T14)
+            x, y = T14[0, 3], T14[1, 3]
+            c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+            t234 = math.atan2(T14[1, 0], T14[0, 0])
+            for i3 in range(2):
+                if abs(c3) > 1.0 + 1e-9:
+                    k += 1
+                    continue
+                cc3 = min(1.0, max(-1.0, c3))
+                t3 = math.acos(cc3) if i3 == 0 else -math.acos(cc3)
+                t2 = math.atan2(y, x) - math.atan2(a3 * math.sin(t3), a2 + a3 * math.cos(t3))
+                t4 = t234 - t2 - t3
+                theta[0] = t1
+                theta[1] = t2
+                theta[2] = t3
+                theta[3] = t4
+                theta[4] = t5
+                theta[5] = t6
+                good = True
+                for j in range(6):
+                    qj = _wrap_near(theta[j] - dh[3, j], q_near[j], qlim[0, j], qlim[1, j])
+                    if math.isnan(qj):
+                        good = False
+                        break
+                    sols[k, j] = qj
+                ok[k] = good
+                k += 1
+    return sols, ok
+
+
+@njit(cache=True)
+def ik_nearest(dh, qlim, T, q_near):
+    """The branch nearest q_near (Euclidean in joint space); returns (q, found)."""
+    sols, ok = ik_branches(dh, qlim, T, q_near)
+    best = -1
+    best_dist = math.inf
+    for k in range(8):
+        if ok[k]:
+            dist = 0.0
+            for j in range(6):
+                dist += (sols[k, j] - q_near[j]) ** 2
+            if dist < best_dist:
+                best_dist = dist
+                best = k
+    if best < 0:
+        return sols[0], False
+    return sols[best], True
+
+
+@njit(cache=True)
+def within_limits(qlim, q, tol):
+    """True when every q_i lies in [qlim[0, i] − tol, qlim[1, i] + tol]."""
+    for i in range(q.shape[0]):
+        if q[i] < qlim[0, i] - tol or q[i] > qlim[1, i] + tol:
+            return False
+    return True
+
+
+@njit(cache=True)
+def speed_ratio(q, q_now, qd_limit, dt):
+    """max_i |q_i − q_now,i| / (q̇_limit,i · dt): above 1 the step is too fast."""
+    worst = 0.0
+    for i in range(q.shape[0]):
+        r = abs(q[i] - q_now[i]) / (qd_limit[i] * dt)
+        if r > worst:
+            worst = r
+    return worst

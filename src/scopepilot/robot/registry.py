@@ -1,0 +1,17 @@
+"""Robot models by name, as used on the command line and in scenario files."""
+
+from __future__ import annotations
+
+from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.mycobot_pro600 import MyCobotPro600
+from scopepilot.robot.ur3 import UR3
+
+ROBOTS: dict[str, type[DHRobot]] = {"ur3": UR3, "mycobot_pro600": MyCobotPro600}
+
+
+def get_robot(name: str) -> DHRobot:
+    """A fresh model of the robot called ``name`` (``ur3`` or ``mycobot_pro600``)."""
+    try:
+        return ROBOTS[name]()
+    except KeyError:
+        raise ValueError(f"robot: unknown robot {name!r}; choose one of {sorted(ROBOTS)}") from None

@@ -1,0 +1,243 @@
+"""The one place where motion is made safe (joint limits, speeds, insertion band, RCM).
+
+Every controller's command and every backend go through :class:`SafetyLayer`
+(via :class:`scopepilot.robot.safe_arm.SafeArm`). Given the measured joints and a
+requested lens target it returns a joint target that
+
+1. keeps the shaft through the RCM: the target pose is built by the RCM map of B.3–B.5
+   from the lens position, so a measured RCM error is corrected at the next step;
+2. keeps the insertion depth ``l`` inside the hard band ``[insertion_min, insertion_max]``
+   and short of the tissue (``tissue distance − clearance``) — a motion that would worsen
+   ``l`` outside the band is refused (its axial part is removed), a motion that improves
+   it is let through;
+3. honours the joint position limits (the IK only returns branches inside them) and the
+   joint speed limits, by scaling the whole lens step down uniformly (the direction of the
+   lens motion is kept, and the RCM stays exact), never by clipping joints one by one;
+4. is verified after the fact: the planned pose's RCM error, joint limits and speeds are
+   checked again, and a plan that fails a check is replaced by holding still.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from scopepilot.robot import _kernels
+from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.rcm import LensState, RcmGeometry, wrap_angle
+
+
+class TissueSurface(Protocol):
+    """Anything that tells how far the tissue is along a ray (m; ``inf`` when it misses)."""
+
+    def distance_along(self, origin: np.ndarray, direction: np.ndarray) -> float: ...
+
+
+class SafetyLimits(BaseModel):
+    """Hard limits the safety layer enforces for every controller and backend (SI units).
+
+    Parameters
+    ----------
+    insertion_min, insertion_max : float
+        Hard band for the insertion depth ``l`` (m).
+    tissue_clearance : float
+        Smallest distance kept between the lens and the tissue along the shaft (m).
+    joint_speed_fraction : float
+        Fraction of the robot's joint speed limits that may be used, in (0, 1].
+    lens_speed_max : float
+        Cap on the lens speed (m/s), whatever the controller asks.
+    roll_rate_max : float
+        Cap on the roll rate about the shaft (rad/s).
+    rcm_tolerance : float
+        Largest RCM error a planned pose may have (m).
+    rcm_alarm : float
+        Largest measured RCM error before the arm is stopped (m): on a real robot the
+        trocar would be torn beyond a few millimetres.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    insertion_min: float = Field(0.02, ge=0.0)
+    insertion_max: float = Field(0.18, gt=0.0)
+    tissue_clearance: float = Field(0.005, ge=0.0)
+    joint_speed_fraction: float = Field(1.0, gt=0.0, le=1.0)
+    lens_speed_max: float = Field(0.5, gt=0.0)
+    roll_rate_max: float = Field(math.pi, gt=0.0)
+    rcm_tolerance: float = Field(1e-6, gt=0.0)
+    rcm_alarm: float = Field(0.002, gt=0.0)
+
+    @model_validator(mode="after")
+    def _band_ordered(self) -> "SafetyLimits":
+        if not self.insertion_max > self.insertion_min:
+            raise ValueError(
+                f"insertion_max ({self.insertion_max}) must exceed insertion_min ({self.insertion_min})"
+            )
+        return self
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    """What the safety layer lets the arm do during one control period."""
+
+    q_target: np.ndarray  # joint readings at the end of the period (rad)
+    qd: np.ndarray  # joint velocity to hold for the period (rad/s)
+    fraction: float  # share of the requested lens step that is executed, in [0, 1]
+    cause: str | None  # why the step was cut or refused (None when executed in full)
+    insertion_limited: bool  # the insertion band or the tissue clearance removed motion
+    speed_limited: bool  # a joint speed or the lens speed cap scaled the step down
+    unreachable: bool  # the requested pose is out of reach or joint limits
+
+    @property
+    def held(self) -> bool:
+        return self.fraction == 0.0
+
+
+class SafetyLayer:
+    """Turns a requested lens target into a safe joint target (see the module docstring).
+
+    Parameters
+    ----------
+    robot : DHRobot
+        Kinematic model (limits included).
+    geometry : RcmGeometry
+        Trocar and scope.
+    limits : SafetyLimits
+        Hard limits.
+    tissue : TissueSurface, optional
+        Tissue model; when given, the lens keeps ``tissue_clearance`` from it.
+    """
+
+    #: halvings tried when the full step is out of reach
+    MAX_HALVINGS = 10
+    #: re-solves after scaling for joint speed
+    MAX_SPEED_ITERATIONS = 6
+
+    def __init__(self, robot: DHRobot, geometry: RcmGeometry, limits: SafetyLimits,
+                 tissue: TissueSurface | None = None) -> None:
+        if limits.insertion_max >= geometry.L:
+            raise ValueError(
+                f"safety.insertion_max ({limits.insertion_max} m) must be shorter than the laparoscope "
+                f"length L ({geometry.L} m): the flange would enter the trocar"
+            )
+        self.robot = robot
+        self.geometry = geometry
+        self.limits = limits
+        self.tissue = tissue
+        self.qd_limit = robot.qd_max * limits.joint_speed_fraction
+
+    # ---------------------------------------------------------------- helpers
+    def insertion_bounds(self, direction: np.ndarray) -> tuple[float, float]:
+        """Allowed ``[l_min, l_max]`` (m) along a shaft direction, tissue included."""
+        upper = self.limits.insertion_max
+        if self.tissue is not None:
+            upper = min(upper, self.tissue.distance_along(self.geometry.p_rcm, direction)
+                        - self.limits.tissue_clearance)
+        return self.limits.insertion_min, upper
+
+    def _limit_insertion(self, l_now: float, p_target: np.ndarray) -> tuple[np.ndarray, bool]:
+        d = p_target - self.geometry.p_rcm
+        l_new = math.sqrt(float(d @ d))
+        if l_new < 1e-9:
+            return p_target, False
+        direction = d / l_new
+        lo, hi = self.insertion_bounds(direction)
+        # Never worsen: outside the band, the current depth is the bound on that side.
+        lo, hi = min(lo, l_now), max(hi, l_now)
+        l_ok = min(max(l_new, lo), hi)
+        if l_ok == l_new:
+            return p_target, False
+        return self.geometry.p_rcm + l_ok * direction, True
+
+    def _solve(self, q_now: np.ndarray, p: np.ndarray, psi: float) -> np.ndarray | None:
+        try:
+            pose = self.geometry.flange_pose(p, psi)
+        except ValueError:
+            return None
+        return self.robot.ikine(pose, q_now)
+
+    def _hold(self, q_now: np.ndarray, cause: str, **flags) -> MotionPlan:
+        return MotionPlan(q_target=q_now.copy(), qd=np.zeros(6), fraction=0.0, cause=cause,
+                          insertion_limited=flags.get("insertion_limited", False),
+                          speed_limited=flags.get("speed_limited", False),
+                          unreachable=flags.get("unreachable", False))
+
+    # ---------------------------------------------------------------- the plan
+    def plan(self, q_now: np.ndarray, lens_now: LensState, p_target: np.ndarray, psi_target: float,
+             dt: float) -> MotionPlan:
+        """Safe joint target for moving the lens from ``lens_now`` towards ``p_target``/``psi_target``.
+
+        Parameters
+        ----------
+        q_now : (6,) array
+            Measured joints (rad).
+        lens_now : LensState
+            The lens state of ``q_now``.
+        p_target : (3,) array
+            Requested lens position at the end of the period (base frame, m).
+        psi_target : float
+            Requested roll at the end of the period (rad).
+        dt : float
+            Control period (s).
+        """
+        q_now = np.asarray(q_now, dtype=float)
+        p_target = np.asarray(p_target, dtype=float)
+        if not (np.all(np.isfinite(p_target)) and math.isfinite(psi_target) and dt > 0):
+            return self._hold(q_now, "non-finite lens command refused")
+        p_now = lens_now.p_cam
+        speed_limited = False
+        step = p_target - p_now
+        dist = math.sqrt(float(step @ step))
+        if dist > self.limits.lens_speed_max * dt:
+            step *= self.limits.lens_speed_max * dt / dist
+            speed_limited = True
+        dpsi = wrap_angle(psi_target - lens_now.psi)
+        if abs(dpsi) > self.limits.roll_rate_max * dt:
+            dpsi = math.copysign(self.limits.roll_rate_max * dt, dpsi)
+            speed_limited = True
+        p_full, insertion_limited = self._limit_insertion(lens_now.insertion, p_now + step)
+        step = p_full - p_now
+
+        fraction = 1.0
+        unreachable = False
+        q = self._solve(q_now, p_now + step, lens_now.psi + dpsi)
+        halvings = 0
+        while q is None and halvings < self.MAX_HALVINGS:
+            unreachable = True
+            fraction *= 0.5
+            halvings += 1
+            q = self._solve(q_now, p_now + fraction * step, lens_now.psi + fraction * dpsi)
+        if q is None:
+            return self._hold(q_now, "lens target out of reach or joint limits", unreachable=True,
+                              insertion_limited=insertion_limited)
+        for _ in range(self.MAX_SPEED_ITERATIONS):
+            ratio = _kernels.speed_ratio(q, q_now, self.qd_limit, dt)
+            if ratio <= 1.0:
+                break
+            speed_limited = True
+            fraction *= 0.98 / ratio
+            q = self._solve(q_now, p_now + fraction * step, lens_now.psi + fraction * dpsi)
+            if q is None:
+                return self._hold(q_now, "lens target out of reach or joint limits", unreachable=True,
+                                  speed_limited=True, insertion_limited=insertion_limited)
+        qd = (q - q_now) / dt
+        # Verification: whatever the planner did, these must hold, or the arm holds still.
+        if _kernels.speed_ratio(q, q_now, self.qd_limit, dt) > 1.0 + 1e-9:
+            return self._hold(q_now, "joint speed limit: step could not be scaled to fit", speed_limited=True)
+        if not self.robot.within_limits(q):
+            return self._hold(q_now, "joint position limit")
+        err = self.geometry.rcm_error(self.robot.fkine(q))
+        if err > self.limits.rcm_tolerance:
+            return self._hold(q_now, f"planned pose violates the RCM by {err:.2e} m")
+        cause = None
+        if unreachable:
+            cause = "lens target out of reach or joint limits: step shortened"
+        elif insertion_limited:
+            cause = "insertion band / tissue clearance"
+        elif speed_limited:
+            cause = "speed limit"
+        return MotionPlan(q_target=q, qd=qd, fraction=fraction, cause=cause, insertion_limited=insertion_limited,
+                          speed_limited=speed_limited, unreachable=unreachable)

@@ -1,0 +1,48 @@
+"""Universal Robots UR3 (seed 001's arm), DESIGN.md §3."""
+
+from __future__ import annotations
+
+import math
+
+from scopepilot.robot.dh import DHRobot
+
+
+class UR3(DHRobot):
+    """UR3 with Universal Robots' published standard D-H parameters.
+
+    ========  =========  ==========  ========
+    link      α (rad)    a (m)       d (m)
+    ========  =========  ==========  ========
+    1         π/2        0           0.1519
+    2         0          −0.24365    0
+    3         0          −0.21325    0
+    4         π/2        0           0.11235
+    5         −π/2       0           0.08535
+    6         0          0           0.0819
+    ========  =========  ==========  ========
+
+    Joint limits ±2π on every joint; speed limits 180°/s (joints 1–3) and 360°/s
+    (joints 4–6).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> arm = UR3()
+    >>> T = arm.fkine(np.zeros(6))
+    >>> np.round(T[:3, 3], 5).tolist()
+    [-0.4569, -0.1943, 0.06655]
+    """
+
+    def __init__(self) -> None:
+        pi = math.pi
+        super().__init__(
+            name="ur3",
+            alpha=[pi / 2, 0, 0, pi / 2, -pi / 2, 0],
+            a=[0, -0.24365, -0.21325, 0, 0, 0],
+            d=[0.1519, 0, 0, 0.11235, 0.08535, 0.0819],
+            offset=[0, 0, 0, 0, 0, 0],
+            qlim=[[-2 * pi] * 6, [2 * pi] * 6],
+            qd_max=[pi, pi, pi, 2 * pi, 2 * pi, 2 * pi],
+            home=[0, -pi / 2, pi / 2, -pi / 2, -pi / 2, 0],
+            description="Universal Robots UR3 (seed 001)",
+        )

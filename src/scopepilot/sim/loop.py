@@ -1,0 +1,214 @@
+"""The closed loop: instruments move, the camera sees them, the controller commands the lens,
+the safety layer plans joint motion, the simulated arm executes it (DESIGN.md §10).
+
+One control period, from image to joint command::
+
+    q, lens   = arm.measure()                         # joints → lens pose (FK + RCM map⁻¹)
+    cam_p     = lens.cam_T_base · tips(t)              # instruments in the camera frame
+    uv        = camera.project(cam_p)                  # what the scope sees
+    command   = controller(obs, scope, memory)         # space-vector law + depth band
+    plan      = arm.execute(q, lens, command)          # safety layer → joint velocity → backend
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from scopepilot.control.space_vector_controller import space_vector_control
+from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
+from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.registry import get_robot
+from scopepilot.robot.safe_arm import SafeArm
+from scopepilot.robot.simulated import SimulatedRobot
+from scopepilot.sim.metrics import compute_metrics
+from scopepilot.sim.scenario import Scenario, ScenarioError
+
+ZOOM_CODES = {"hold": 0, "in": 1, "out": -1}
+
+
+@dataclass
+class SimulationResult:
+    """What a run produced: the time series (one row per control step), metrics and warnings."""
+
+    scenario: Scenario
+    robot: DHRobot
+    timeseries: dict[str, np.ndarray]
+    metrics: dict
+    warnings: list[str] = field(default_factory=list)
+    error: str | None = None
+
+
+def initial_joints(scenario: Scenario, robot: DHRobot) -> np.ndarray:
+    """Joints of the scenario's initial flange pose: the IK branch nearest the robot's home posture."""
+    T = scenario.initial_flange_pose.matrix()
+    if scenario.initial_joints_deg is not None:
+        q = np.radians(scenario.initial_joints_deg)
+        if not np.allclose(robot.fkine(q), T, atol=1e-4):
+            raise ScenarioError("initial_joints_deg: these joints do not give initial_flange_pose on robot "
+                                f"{robot.name}")
+        return q
+    q = robot.ikine(T, robot.home)
+    if q is None:
+        raise ScenarioError(
+            f"initial_flange_pose: out of reach or outside the joint limits of robot {robot.name} "
+            f"(flange at {np.round(np.asarray(T[:3, 3]) * 1e3, 1).tolist()} mm); use another robot or "
+            "an adapted scenario file"
+        )
+    return q
+
+
+def _warning_intervals(times: np.ndarray, flags: np.ndarray, causes: list[str | None], dt: float) -> list[str]:
+    """Group consecutive flagged steps into 'from–to: cause (n steps)' lines."""
+    out = []
+    k = 0
+    n = len(flags)
+    while k < n:
+        if not flags[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and flags[j + 1] and causes[j + 1] == causes[k]:
+            j += 1
+        out.append(f"t = {times[k]:.3f}–{times[j] + dt:.3f} s: {causes[k]} ({j - k + 1} steps)")
+        k = j + 1
+    return out
+
+
+class ClosedLoopSimulator:
+    """Runs a :class:`Scenario` closed loop on a simulated arm.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate.
+    robot : str, optional
+        Robot name overriding ``scenario.robot``.
+    """
+
+    def __init__(self, scenario: Scenario, robot: str | None = None) -> None:
+        self.scenario = scenario
+        self.robot = get_robot(robot or scenario.robot)
+        self.camera = scenario.camera.pinhole()
+        self.geometry = scenario.geometry()
+        self.tissue = scenario.tissue
+        self.q0 = initial_joints(scenario, self.robot)
+        self.backend = SimulatedRobot(self.robot, self.q0)
+        self.arm = SafeArm(self.backend, self.geometry, scenario.safety, tissue=self.tissue)
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+        """Simulate; ``progress(done, total)`` is called about a hundred times.
+
+        A failure half-way still returns the time series up to the failing step, with
+        ``error`` set, so that nothing computed is lost.
+        """
+        sc = self.scenario
+        dt = sc.dt
+        n = int(round(sc.duration / dt))
+        times = np.arange(n) * dt
+        tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)  # (n, N, 3)
+        m = tips_world.shape[1]
+        priority = np.array([inst.priority for inst in sc.instruments])
+        cam = self.camera
+        params = sc.controller
+        psi_ref = sc.psi_ref
+        rcm = self.geometry.p_rcm
+
+        ts = {
+            "t": times,
+            "q": np.full((n, 6), np.nan),
+            "qd": np.full((n, 6), np.nan),
+            "p_cam": np.full((n, 3), np.nan),
+            "psi": np.full(n, np.nan),
+            "insertion": np.full(n, np.nan),
+            "tissue_distance": np.full(n, np.nan),
+            "rcm_error": np.full(n, np.nan),
+            "tip_uv": np.full((n, m, 2), np.nan),
+            "tip_d": np.full((n, m), np.nan),
+            "tip_depth": np.full((n, m), np.nan),
+            "tip_world": tips_world,
+            "track_uv": np.full((n, 2), np.nan),
+            "track_d": np.full(n, np.nan),
+            "v_cmd": np.full((n, 3), np.nan),
+            "v_track_cam": np.full((n, 3), np.nan),
+            "axial_speed": np.full(n, np.nan),
+            "fraction": np.full(n, np.nan),
+            "unreachable": np.zeros(n, dtype=bool),
+            "speed_limited": np.zeros(n, dtype=bool),
+            "insertion_limited": np.zeros(n, dtype=bool),
+            "zoom": np.zeros(n, dtype=int),
+        }
+        causes: list[str | None] = [None] * n
+        memory = ControllerMemory()
+        error = None
+        done = 0
+        every = max(1, n // 100)
+        wall0 = time.perf_counter()
+        try:
+            for k in range(n):
+                q, lens = self.arm.measure()
+                R = lens.base_T_cam[:3, :3]
+                cam_p = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R
+                z = cam_p[:, 2]
+                seen = z > 1e-6
+                uv = np.full((m, 2), np.nan)
+                uv[seen, 0] = cam.fu * cam_p[seen, 0] / z[seen] + cam.u0
+                uv[seen, 1] = cam.fv * cam_p[seen, 1] / z[seen] + cam.v0
+                obs = TipObservation(uv=uv[seen], cam_p=cam_p[seen], priority=priority[seen])
+                r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
+                scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
+                                   tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
+                cmd = space_vector_control(obs, scope, memory, cam, params)
+                memory = cmd.memory
+                plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
+
+                ts["q"][k] = q
+                ts["qd"][k] = plan.qd
+                ts["p_cam"][k] = lens.p_cam
+                ts["psi"][k] = lens.psi
+                ts["insertion"][k] = lens.insertion
+                ts["tissue_distance"][k] = r_tissue
+                ts["rcm_error"][k] = lens.rcm_error
+                ts["tip_uv"][k] = uv
+                ts["tip_d"][k] = np.hypot(uv[:, 0] - cam.u0, uv[:, 1] - cam.v0)
+                ts["tip_depth"][k] = z
+                ts["track_uv"][k] = cmd.tracking_point_uv
+                ts["v_cmd"][k] = cmd.p_cam_dot
+                ts["v_track_cam"][k] = cmd.v_track_cam
+                ts["axial_speed"][k] = cmd.axial_speed
+                ts["fraction"][k] = plan.fraction
+                ts["unreachable"][k] = plan.unreachable
+                ts["speed_limited"][k] = plan.speed_limited
+                ts["insertion_limited"][k] = plan.insertion_limited
+                ts["zoom"][k] = ZOOM_CODES[memory.zoom]
+                causes[k] = plan.cause if plan.unreachable else None
+                done = k + 1
+                if progress is not None and (done % every == 0 or done == n):
+                    progress(done, n)
+        except Exception as exc:  # keep what was computed; the caller writes it and reports
+            error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
+        wall = time.perf_counter() - wall0
+
+        if done < n:
+            ts = {key: val[:done] for key, val in ts.items()}
+        ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
+        warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
+        metrics = compute_metrics(ts, camera=cam, robot=self.robot, geometry=self.geometry,
+                                  r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt)
+        metrics.update({
+            "scenario": sc.name,
+            "robot": self.robot.name,
+            "controller": params.kind,
+            "wall_time_s": wall,
+            "realtime_factor": (done * dt / wall) if wall > 0 else math.inf,
+            "status": "ok" if error is None else "failed",
+        })
+        if error is not None:
+            metrics["error"] = error
+        metrics["warnings"] = warnings
+        return SimulationResult(scenario=sc, robot=self.robot, timeseries=ts, metrics=metrics, warnings=warnings,
+                                error=error)

@@ -1,0 +1,42 @@
+# Scenario IV-B. Lengths in mm and speeds in mm/s (converted to SI on load); angles in degrees where the key says _deg.
+name: IV-B
+description: "Seed 001 Section IV.B: one instrument on a diagonal path (F.4), RCM at z = 40 mm."
+source: "seed 001, Appendix F, Eqs. F.1, F.4"
+units: mm
+robot: ur3
+rcm: [350, -350, 40]
+initial_flange_pose:     # F.1
+  rotation: [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]
+  translation: [350, -350, 150]
+laparoscope:
+  length: 200             # L, flange to lens [R]: the seed gives none (DESIGN.md section 10)
+  scope_angle_deg: 0
+roll_reference_deg: -90   # psi_ref [R]: aligns B.4 with the printed initial pose (DESIGN.md section 2)
+camera: {width: 640, height: 480, hfov_deg: 70}
+tissue:                   # the seed gives no tissue; a plane below every tip [R]
+  kind: plane
+  point: [0, 0, -300]
+  normal: [0, 0, 1]
+controller:
+  kind: space-vector
+  tracking:
+    weighting: equal
+    profile: {kind: exponential, r_px: 60, R_px: 200, v_max: 200, K: 3}   # v_max in mm/s
+  depth:
+    L1: 50              # L_1: smallest insertion keeping the lens in the cavity [R]
+    safety_ratio: 0.8   # λ
+    zoom: {enabled: true, speed: 10, min_clearance: 30}
+safety:
+  insertion_min: 20
+  insertion_max: 180
+  tissue_clearance: 5
+  lens_speed_max: 500
+duration: 12              # s
+dt: 0.002                 # s: the 500 Hz cycle of a UR e-series
+instruments:
+  - name: instrument          # F.4
+    trajectory:
+      kind: sinusoids
+      x: {offset: 425, terms: [{amplitude: 65, omega_pi: 0.35, function: sin}]}
+      y: {offset: -249, terms: [{amplitude: 65, omega_pi: 0.35, function: sin}]}
+      z: {offset: -262, terms: [{amplitude: 20, omega_pi: 0.35, function: sin}]}

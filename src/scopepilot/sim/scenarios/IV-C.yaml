@@ -1,0 +1,48 @@
+# Scenario IV-C. Lengths in mm and speeds in mm/s (converted to SI on load); angles in degrees where the key says _deg.
+name: IV-C
+description: "Seed 001 Section IV.C: two instruments P1 (F.6) and P2 (F.7)."
+source: "seed 001, Appendix F, Eqs. F.5-F.7"
+units: mm
+robot: ur3
+rcm: [250, -250, -61]
+initial_flange_pose:     # F.5
+  rotation: [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]
+  translation: [250, -250, 50]
+laparoscope:
+  length: 200             # L, flange to lens [R]: the seed gives none (DESIGN.md section 10)
+  scope_angle_deg: 0
+roll_reference_deg: -90   # psi_ref [R]: aligns B.4 with the printed initial pose (DESIGN.md section 2)
+camera: {width: 640, height: 480, hfov_deg: 70}
+tissue:                   # the seed gives no tissue; a plane below every tip [R]
+  kind: plane
+  point: [0, 0, -250]
+  normal: [0, 0, 1]
+controller:
+  kind: space-vector
+  tracking:
+    weighting: equal
+    profile: {kind: exponential, r_px: 60, R_px: 200, v_max: 200, K: 3}   # v_max in mm/s
+  depth:
+    L1: 50              # L_1: smallest insertion keeping the lens in the cavity [R]
+    safety_ratio: 0.8   # λ
+    zoom: {enabled: true, speed: 10, min_clearance: 30}
+safety:
+  insertion_min: 20
+  insertion_max: 180
+  tissue_clearance: 5
+  lens_speed_max: 500
+duration: 10              # s
+dt: 0.002                 # s: the 500 Hz cycle of a UR e-series
+instruments:
+  - name: P1          # F.6
+    trajectory:
+      kind: sinusoids
+      x: {offset: 258, terms: [{amplitude: 5, omega_pi: 1, function: sin}]}
+      y: {offset: -239, terms: [{amplitude: 5, omega_pi: 1.5, function: cos}]}
+      z: {offset: -216, terms: [{amplitude: 0.5, omega_pi: 5, function: sin}]}
+  - name: P2          # F.7
+    trajectory:
+      kind: sinusoids
+      x: {offset: 259, terms: [{amplitude: 3, omega_pi: 1.5, function: sin}]}
+      y: {offset: -248, terms: [{amplitude: 3, omega_pi: 1, function: sin}]}
+      z: {offset: -221, terms: [{amplitude: 0.5, omega_pi: 5, function: sin}]}
