@@ -17,7 +17,8 @@ The zoom term is bounded by ``zoom.speed``: it retracts (zooms out) when the
 instruments' spread around the tracking point leaves the R circle, and advances (zooms
 in) when every tip sits well inside r and the nearest tip is farther than the minimum
 clearance; both with hysteresis, whose mode is part of the controller's state. It tapers
-to zero over ``zoom.taper`` at the band's ends so that it never chatters there.
+to zero over ``zoom.taper`` at the band's ends, so that ``V_c`` is continuous in ``l``
+and never chatters there.
 """
 
 from __future__ import annotations
@@ -142,6 +143,6 @@ def axial_speed(l: float, r_tissue: float, mode: ZoomMode, params: DepthParams, 
     zoom = params.zoom
     if not zoom.enabled or mode == "hold":
         return 0.0
-    if mode == "in":
-        return zoom.speed * min(1.0, (l_hi - l) / zoom.taper)
-    return -zoom.speed * min(1.0, (l - l_lo) / zoom.taper)
+    # tapered at both ends of the band, so that V_c is continuous in l
+    magnitude = zoom.speed * min(1.0, (l - l_lo) / zoom.taper, (l_hi - l) / zoom.taper)
+    return magnitude if mode == "in" else -magnitude

@@ -173,21 +173,19 @@ def ik_branches(dh, qlim, T, q_near):
     for i1 in range(2):
         t1 = psi + phi if i1 == 0 else psi + math.pi - phi
         s1, c1 = math.sin(t1), math.cos(t1)
-        c5 = (px * s1 - py * c1 - d4) / d6
-        if abs(c5) > 1.0 + 1e-9:
-            k += 4
-            continue
-        c5 = min(1.0, max(-1.0, c5))
-        # z1ᵀ·R06 = [s5 c6, −s5 s6, c5]
+        # z1ᵀ·R06 = [s5 c6, −s5 s6, c5]. θ1 put the wrist centre at p05·z1 = d4, so this c5 equals the
+        # positional (p06·z1 − d4)/d6; atan2 keeps θ5 accurate near the wrist singularity, where acos is not.
         r0 = s1 * T[0, 0] - c1 * T[1, 0]
         r1 = s1 * T[0, 1] - c1 * T[1, 1]
+        c5 = s1 * T[0, 2] - c1 * T[1, 2]
+        s5_abs = math.hypot(r0, r1)
         for i5 in range(2):
-            t5 = math.acos(c5) if i5 == 0 else -math.acos(c5)
-            s5 = math.sin(t5)
-            if abs(s5) < 1e-10:
+            sign = 1.0 if i5 == 0 else -1.0
+            t5 = math.atan2(sign * s5_abs, c5)
+            if s5_abs < 1e-12:
                 t6 = q_near[5] + dh[3, 5]  # wrist singular: θ6 free, keep the current one
             else:
-                t6 = math.atan2(-r1 / s5, r0 / s5)
+                t6 = math.atan2(-sign * r1, sign * r0)
             _inv_link(dh[0, 0], dh[1, 0], d1, t1, Ainv1)
             _inv_link(dh[0, 4], dh[1, 4], dh[2, 4], t5, Ainv5)
             _inv_link(dh[0, 5], dh[1, 5], d6, t6, Ainv6)

@@ -12,7 +12,9 @@ requested lens target it returns a joint target that
    it is let through;
 3. honours the joint position limits (the IK only returns branches inside them) and the
    joint speed limits, by scaling the whole lens step down uniformly (the direction of the
-   lens motion is kept, and the RCM stays exact), never by clipping joints one by one;
+   lens motion is kept, and the RCM stays exact), never by clipping joints one by one; a
+   measured RCM error too large to remove within one period is removed over several, at
+   the speed limit, never made worse;
 4. is verified after the fact: the planned pose's RCM error, joint limits and speeds are
    checked again, and a plan that fails a check is replaced by holding still.
 """
@@ -223,6 +225,14 @@ class SafetyLayer:
             if q is None:
                 return self._hold(q_now, "lens target out of reach or joint limits", unreachable=True,
                                   speed_limited=True, insertion_limited=insertion_limited)
+        ratio = _kernels.speed_ratio(q, q_now, self.qd_limit, dt)
+        correcting = False
+        if ratio > 1.0 and lens_now.rcm_error > self.limits.rcm_tolerance:
+            # A measured RCM error (real arm) is corrected by the target pose itself, so scaling the
+            # lens step cannot shrink it: move towards that pose in joint space at the speed limit;
+            # the error then falls step by step instead of the arm freezing.
+            q = q_now + (q - q_now) * (0.98 / ratio)
+            correcting = True
         qd = (q - q_now) / dt
         # Verification: whatever the planner did, these must hold, or the arm holds still.
         if _kernels.speed_ratio(q, q_now, self.qd_limit, dt) > 1.0 + 1e-9:
@@ -230,10 +240,13 @@ class SafetyLayer:
         if not self.robot.within_limits(q):
             return self._hold(q_now, "joint position limit")
         err = self.geometry.rcm_error(self.robot.fkine(q))
-        if err > self.limits.rcm_tolerance:
+        allowed = max(self.limits.rcm_tolerance, lens_now.rcm_error) if correcting else self.limits.rcm_tolerance
+        if err > allowed:
             return self._hold(q_now, f"planned pose violates the RCM by {err:.2e} m")
         cause = None
-        if unreachable:
+        if correcting:
+            cause = f"correcting a measured RCM error of {lens_now.rcm_error * 1e3:.3f} mm"
+        elif unreachable:
             cause = "lens target out of reach or joint limits: step shortened"
         elif insertion_limited:
             cause = "insertion band / tissue clearance"
