@@ -1,0 +1,276 @@
+"""Runs the units (videos) of a SOURCE in parallel, with a per-video cache.
+
+- ``local`` (default): a process pool over the local CPU cores (``workers=1`` runs in
+  this process, no pool).
+- ``ray``: the same work as Ray tasks, on a local Ray instance or on an existing
+  cluster (``address``).
+
+Each finished video is written to ``cache_dir`` by the driver as soon as it arrives
+(atomically), keyed by the video's name and checked against a fingerprint of its
+file(s) and settings. A rerun loads what is cached and computes only the rest, so an
+interrupted run resumes where it stopped, and results are merged by video name so
+nothing is counted twice. Results are returned sorted by name: the table does not
+depend on which worker finished first, nor on the engine.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Protocol
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from scopepilot.clinical.records import TipRecords
+from scopepilot.clinical.sources import Unit, read_unit
+
+FLUSH_EVERY_S = 0.2
+"""Seconds between progress messages from a worker (keeps inter-process traffic small)."""
+
+
+class EngineConfig(BaseModel):
+    """How to run the work.
+
+    Attributes
+    ----------
+    engine : {"local", "ray"}
+    workers : int or None
+        Parallel workers (local processes, or Ray CPUs of a local instance); None = all cores.
+    address : str or None
+        Ray only: address of an existing cluster (``auto``, ``ray://host:10001``, ...).
+    cache_dir : Path or None
+        Where per-video results go; None disables caching.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    engine: Literal["local", "ray"] = "local"
+    workers: int | None = Field(default=None, ge=1)
+    address: str | None = None
+    cache_dir: Path | None = None
+
+    @model_validator(mode="after")
+    def _address_needs_ray(self) -> "EngineConfig":
+        if self.address is not None and self.engine != "ray":
+            raise ValueError("--address is only for --engine ray")
+        return self
+
+    def n_workers(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
+
+class ProgressSink(Protocol):
+    """Receives progress (the CLI shows it as a rich progress bar)."""
+
+    def start(self, n_videos: int, n_frames: int | None) -> None: ...
+    def frames(self, n: int) -> None: ...
+    def video_done(self, name: str, n_frames: int, cached: bool) -> None: ...
+
+
+class _NoProgress:
+    def start(self, n_videos, n_frames): pass
+    def frames(self, n): pass
+    def video_done(self, name, n_frames, cached): pass
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run_units`.
+
+    Attributes
+    ----------
+    records : list of TipRecords
+        Finished videos, sorted by name.
+    from_cache, computed : list of str
+        Names of the videos loaded from the cache and computed in this run.
+    failed : dict of str to str
+        Video name → error message (their results are absent; a rerun retries them).
+    """
+
+    records: list[TipRecords] = field(default_factory=list)
+    from_cache: list[str] = field(default_factory=list)
+    computed: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+
+
+class _Batcher:
+    """Collects a reader's per-frame progress and forwards it at most every FLUSH_EVERY_S."""
+
+    def __init__(self, put) -> None:
+        self.put, self.pending, self.last = put, 0, time.monotonic()
+
+    def __call__(self, n: int) -> None:
+        self.pending += n
+        if time.monotonic() - self.last >= FLUSH_EVERY_S:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            self.put(self.pending)
+            self.pending, self.last = 0, time.monotonic()
+
+
+def _work(unit: Unit, queue) -> tuple[str, TipRecords | None, str | None]:
+    """Worker body shared by both engines: read one unit, report progress to ``queue``."""
+    batch = _Batcher(queue.put if queue is not None else (lambda n: None))
+    try:
+        rec = read_unit(unit, batch)
+        return unit.name, rec, None
+    except Exception as e:  # reported per video; the other videos go on
+        return unit.name, None, f"{type(e).__name__}: {e}"
+    finally:
+        batch.flush()
+
+
+def _init_worker() -> None:
+    # One OpenCV thread per worker process: parallelism comes from the processes.
+    import cv2
+    cv2.setNumThreads(1)
+
+
+def _load_cached(units: list[Unit], cache_dir: Path | None, result: RunResult,
+                 progress: ProgressSink) -> list[Unit]:
+    """Fill ``result`` from the cache; return the units still to compute."""
+    todo = []
+    for unit in units:
+        path = cache_dir / unit.cache_name() if cache_dir else None
+        if path is not None and path.is_file():
+            try:
+                rec, fp = TipRecords.load(path)
+            except Exception:  # a damaged entry is recomputed, not trusted
+                rec, fp = None, None
+            if rec is not None and fp == unit.fingerprint() and rec.name == unit.name:
+                result.records.append(rec)
+                result.from_cache.append(unit.name)
+                progress.frames(rec.n_frames)
+                progress.video_done(unit.name, rec.n_frames, cached=True)
+                continue
+        todo.append(unit)
+    return todo
+
+
+def _finish(unit: Unit, rec: TipRecords | None, err: str | None, cache_dir: Path | None,
+            result: RunResult, progress: ProgressSink) -> None:
+    if err is not None:
+        result.failed[unit.name] = err
+        return
+    if cache_dir is not None:
+        rec.save(cache_dir / unit.cache_name(), unit.fingerprint())
+    result.records.append(rec)
+    result.computed.append(unit.name)
+    progress.video_done(unit.name, rec.n_frames, cached=False)
+
+
+def _run_local(todo, config, result, progress) -> None:
+    if config.n_workers() == 1:
+        for unit in todo:
+            _, rec, err = _work(unit, _DirectQueue(progress))
+            _finish(unit, rec, err, config.cache_dir, result, progress)
+        return
+    ctx = mp.get_context("spawn")  # fork after OpenCV/rich threads started can deadlock
+    with ctx.Manager() as manager:
+        queue = manager.Queue()
+        with ProcessPoolExecutor(max_workers=min(config.n_workers(), len(todo)), mp_context=ctx,
+                                 initializer=_init_worker) as pool:
+            futures = {pool.submit(_work, u, queue): u for u in todo}
+            while futures:
+                done, _ = wait(futures, timeout=0.1, return_when=FIRST_COMPLETED)
+                _drain(queue, progress)
+                for fut in done:
+                    unit = futures.pop(fut)
+                    _, rec, err = fut.result()
+                    _finish(unit, rec, err, config.cache_dir, result, progress)
+            _drain(queue, progress)
+
+
+class _DirectQueue:
+    def __init__(self, progress: ProgressSink) -> None:
+        self.progress = progress
+
+    def put(self, n: int) -> None:
+        self.progress.frames(n)
+
+
+def _drain(queue, progress: ProgressSink) -> None:
+    while True:
+        try:
+            n = queue.get_nowait()
+        except Exception:  # queue.Empty for both Manager and Ray queues
+            return
+        progress.frames(n)
+
+
+def _run_ray(todo, config, result, progress) -> None:
+    try:
+        import ray
+        from ray.util.queue import Queue
+    except ImportError as e:
+        raise RuntimeError(f"--engine ray: Ray is not installed ({e}); install it with "
+                           "`pip install 'scopepilot[scale]'`") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+        if config.address:
+            ray.init(address=config.address, **kwargs)
+        else:
+            ray.init(num_cpus=config.n_workers(), **kwargs)
+    try:
+        queue = Queue()
+        remote = ray.remote(num_cpus=1)(_ray_work)
+        refs = {remote.remote(u, queue): u for u in todo}
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.1)
+            _drain(queue, progress)
+            for ref in ready:
+                unit = refs.pop(ref)
+                _, rec, err = ray.get(ref)
+                _finish(unit, rec, err, config.cache_dir, result, progress)
+        _drain(queue, progress)
+        queue.shutdown()
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _ray_work(unit: Unit, queue):
+    _init_worker()
+    return _work(unit, queue)
+
+
+def run_units(units: list[Unit], config: EngineConfig | None = None,
+              progress: ProgressSink | None = None) -> RunResult:
+    """Compute (or load from the cache) the tips of every unit.
+
+    Parameters
+    ----------
+    units : list of Unit
+        From :func:`scopepilot.clinical.sources.discover`; names must be unique.
+    config : EngineConfig, optional
+        Engine, workers, cache; default: local pool over all cores, no cache.
+    progress : ProgressSink, optional
+        Receives frame and video counts.
+
+    Returns
+    -------
+    RunResult
+        Records sorted by video name; failures listed (not raised), their videos not cached.
+    """
+    config = config or EngineConfig()
+    progress = progress or _NoProgress()
+    names = [u.name for u in units]
+    if len(set(names)) != len(names):
+        raise ValueError("run_units: video names must be unique (each is counted once)")
+    hints = [u.frames_hint for u in units]
+    progress.start(len(units), sum(hints) if all(hints) else None)
+    if config.cache_dir is not None:
+        config.cache_dir.mkdir(parents=True, exist_ok=True)
+    result = RunResult()
+    todo = _load_cached(units, config.cache_dir, result, progress)
+    if todo:
+        (_run_ray if config.engine == "ray" else _run_local)(todo, config, result, progress)
+    result.records.sort(key=lambda r: r.name)
+    return result
