@@ -79,27 +79,30 @@ class BlobDetectorFactory:
         return FlakyBlobDetector(self.marker, self.fail_at)
 
 
-def blob_positions(n_frames: int, seed: int) -> list[list[tuple[float, float, str]]]:
+def blob_positions(n_frames: int, seed: int, width: int = WIDTH,
+                   height: int = HEIGHT) -> list[list[tuple[float, float, str]]]:
     """Per frame 0..2 discs (u, v, colour), well inside the image and apart from each other."""
     rng = np.random.default_rng(seed)
+    half = width // 2
     frames = []
     for _ in range(n_frames):
         k = int(rng.integers(0, 3))
         tips = []
         for j in range(k):
-            u = float(rng.integers(15, 65) + 80 * j)  # discs in separate halves: never overlap
-            v = float(rng.integers(15, HEIGHT - 15))
+            u = float(rng.integers(15, half - 15) + half * j)  # separate halves: never overlap
+            v = float(rng.integers(15, height - 15))
             tips.append((u, v, "red" if j == 1 else "white"))
         frames.append(tips)
     return frames
 
 
-def write_video(path: Path, frames: list[list[tuple[float, float, str]]]) -> Path:
+def write_video(path: Path, frames: list[list[tuple[float, float, str]]], width: int = WIDTH,
+                height: int = HEIGHT) -> Path:
     """MJPG AVI with the discs drawn on a dark background."""
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (WIDTH, HEIGHT))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (width, height))
     assert writer.isOpened()
     for tips in frames:
-        img = np.full((HEIGHT, WIDTH, 3), 30, np.uint8)
+        img = np.full((height, width, 3), 30, np.uint8)
         for u, v, colour in tips:
             bgr = (40, 40, 255) if colour == "red" else (255, 255, 255)
             cv2.circle(img, (int(u), int(v)), RADIUS, bgr, -1)

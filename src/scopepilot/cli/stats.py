@@ -101,7 +101,7 @@ def stats(
     try:
         config = EngineConfig(engine=engine.value, workers=workers, address=address)
     except ValidationError as e:
-        typer.echo(f"Error: {e.errors()[0]['msg']}", err=True)
+        typer.echo(f"Error: {e.errors()[0]['msg'].removeprefix('Value error, ')}", err=True)
         raise typer.Exit(2) from None
     factory = DefaultDetectorFactory(str(model)) if model else None
     try:

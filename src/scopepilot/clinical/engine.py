@@ -44,6 +44,9 @@ class EngineConfig(BaseModel):
         Ray only: address of an existing cluster (``auto``, ``ray://host:10001``, ...).
     cache_dir : Path or None
         Where per-video results go; None disables caching.
+    in_process : bool or None
+        Local only: run in this process instead of a pool; None = when ``workers`` is 1
+        (a pool of one worker is only useful to measure pool overhead).
     """
 
     model_config = ConfigDict(frozen=True)
@@ -52,6 +55,7 @@ class EngineConfig(BaseModel):
     workers: int | None = Field(default=None, ge=1)
     address: str | None = None
     cache_dir: Path | None = None
+    in_process: bool | None = None
 
     @model_validator(mode="after")
     def _address_needs_ray(self) -> "EngineConfig":
@@ -166,7 +170,8 @@ def _finish(unit: Unit, rec: TipRecords | None, err: str | None, cache_dir: Path
 
 
 def _run_local(todo, config, result, progress) -> None:
-    if config.n_workers() == 1:
+    in_process = config.in_process if config.in_process is not None else config.n_workers() == 1
+    if in_process:
         for unit in todo:
             _, rec, err = _work(unit, _DirectQueue(progress))
             _finish(unit, rec, err, config.cache_dir, result, progress)
