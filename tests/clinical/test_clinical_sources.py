@@ -26,7 +26,8 @@ def test_yolo_box_centres_size_from_images_names_from_yaml(tmp_path):
     rec = read_unit(unit)
     assert (rec.width, rec.height) == (200, 100)
     assert rec.class_names == ["grasper", "hook"]
-    np.testing.assert_allclose(rec.u, [100, 150, 0]) and np.testing.assert_allclose(rec.v, [50, 25, 100])
+    np.testing.assert_allclose(rec.u, [100, 150, 0])
+    np.testing.assert_allclose(rec.v, [50, 25, 100])
     assert list(rec.class_labels()) == ["hook", "grasper", "grasper"]
     assert rec.frames_by_count == {2: 1, 0: 1, 1: 1}
     np.testing.assert_allclose(rec.distances_px(), [0, 55.9016994, 111.8033989])
