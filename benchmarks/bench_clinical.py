@@ -83,7 +83,7 @@ def bench_video() -> None:
         a, p1, b = times.values()
         print(f"speed-up 1 -> 2 local workers: x{a / b:.2f} against in-process, x{p1 / b:.2f} "
               f"against a pool of 1 (machine has {os.cpu_count()} cores, shared; pool start-up "
-              "included; load average {os.getloadavg()[0]:.1f})")
+              f"included; load average {os.getloadavg()[0]:.1f})")
 
 
 def main() -> None:
