@@ -105,3 +105,21 @@ def test_ik_respects_mycobot_joint_limits():
 def test_unknown_robot_names_the_choices():
     with pytest.raises(ValueError, match="mycobot_pro600"):
         get_robot("ur5")
+
+
+SINGULAR = [  # configurations hypothesis found: wrist (θ5 ≈ 0) and elbow (θ3 = 0) singularities, and both
+    [0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 0.0078125, 0], [0, 0, 0, 0, 1.19e-7, 0], [0, 0, 0, -2, 2.8e-12, 0],
+    [0, 0, 0, 0, 1e-9, 0], [0.5, -1.0, 0.0, -1.0, 1e-11, 0.3],
+]
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+@pytest.mark.parametrize("q", SINGULAR)
+def test_ik_at_singularities_still_reaches_the_pose(name, q):
+    arm = ARMS[name]
+    q = np.array(q, dtype=float)
+    T = arm.fkine(q)
+    branches = arm.ikine_all(T, q)
+    assert len(branches) >= 1
+    for qb in branches:
+        np.testing.assert_allclose(arm.fkine(qb), T, atol=1e-9)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import scenario_dict
+from scenario_helpers import scenario_dict
 from scopepilot.sim.scenario import (BUILTIN_SCENARIOS, ScenarioError, builtin_scenario, builtin_scenario_path,
                                      load_scenario, scenario_from_dict)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import scenario_dict, static_instrument
+from scenario_helpers import scenario_dict, static_instrument
 from scopepilot.cli import app
 from scopepilot.sim.loop import ClosedLoopSimulator
 from scopepilot.sim.scenario import builtin_scenario, scenario_from_dict

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from conftest import scenario_dict, static_instrument
+from scenario_helpers import scenario_dict, static_instrument
 from scopepilot.camera import PinholeCamera
 from scopepilot.control import SpeedProfile, direction, directions, image_tracking_velocity, tracking_velocity
 from scopepilot.control import SpaceVectorParams, tracking_weights

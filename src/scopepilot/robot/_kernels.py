@@ -182,7 +182,7 @@ def ik_branches(dh, qlim, T, q_near):
         for i5 in range(2):
             sign = 1.0 if i5 == 0 else -1.0
             t5 = math.atan2(sign * s5_abs, c5)
-            if s5_abs < 1e-12:
+            if s5_abs < 1e-10:
                 t6 = q_near[5] + dh[3, 5]  # wrist singular: θ6 free, keep the current one
             else:
                 t6 = math.atan2(-sign * r1, sign * r0)
@@ -196,7 +196,7 @@ def ik_branches(dh, qlim, T, q_near):
             c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
             t234 = math.atan2(T14[1, 0], T14[0, 0])
             for i3 in range(2):
-                if abs(c3) > 1.0 + 1e-9:
+                if abs(c3) > 1.0 + 1e-7:  # a little slack for a stretched elbow
                     k += 1
                     continue
                 cc3 = min(1.0, max(-1.0, c3))
