@@ -102,12 +102,12 @@ def test_out_of_reach_is_warned_and_counted_never_reported_as_reached():
                                    atol=1e-12)
 
 
-def test_a_run_that_fails_half_way_keeps_its_partial_results(tmp_path, monkeypatch):
-    from scopepilot.sim import loop
+def test_a_run_that_fails_half_way_keeps_its_partial_results(tmp_path):
     from scopepilot.sim.output import write_run
 
     calls = {"n": 0}
-    real = loop.space_vector_control
+    sim = ClosedLoopSimulator(builtin_scenario("IV-C"))
+    real = sim.law
 
     def failing(*args, **kwargs):
         calls["n"] += 1
@@ -115,8 +115,8 @@ def test_a_run_that_fails_half_way_keeps_its_partial_results(tmp_path, monkeypat
             raise RuntimeError("controller crashed")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(loop, "space_vector_control", failing)
-    res = ClosedLoopSimulator(builtin_scenario("IV-C")).run()
+    sim.law = failing
+    res = sim.run()
     assert res.error and "controller crashed" in res.error and "t = 0.398" in res.error
     assert res.metrics["steps"] == 199 and res.metrics["status"] == "failed"
     write_run(res, tmp_path)

@@ -23,12 +23,16 @@ class TipObservation:
         Detection confidences in [0, 1].
     priority : (N,) array or None
         Class priorities (≥ 0) for the γ weights.
+    sharpness : float or None
+        Image sharpness around the tracking point (e.g. variance of the Laplacian), when an
+        image exists; used by the image-based definition control.
     """
 
     uv: np.ndarray
     cam_p: np.ndarray | None = None
     confidence: np.ndarray | None = None
     priority: np.ndarray | None = None
+    sharpness: float | None = None
 
     @property
     def count(self) -> int:
@@ -49,9 +53,12 @@ class ScopeState:
 
 @dataclass(frozen=True)
 class ControllerMemory:
-    """The little state a controller carries from one step to the next (hysteresis)."""
+    """The little state a controller carries from one step to the next."""
 
-    zoom: ZoomMode = "hold"
+    zoom: ZoomMode = "hold"  # space-vector: zoom hysteresis
+    last_sharpness: float | None = None  # AEHR, sharpness mode: extremum seeking
+    best_sharpness: float = 0.0
+    focus_direction: int = 1
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,11 @@ from typing import Callable
 
 import numpy as np
 
-from scopepilot.control.space_vector_controller import space_vector_control
+from scopepilot.control.registry import control_law
+from scopepilot.control.space_vector import tracking_weights
 from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
 from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.rcm import wrap_angle
 from scopepilot.robot.registry import get_robot
 from scopepilot.robot.safe_arm import SafeArm
 from scopepilot.robot.simulated import SimulatedRobot
@@ -88,10 +90,14 @@ class ClosedLoopSimulator:
         What to simulate.
     robot : str, optional
         Robot name overriding ``scenario.robot``.
+    controller : str, optional
+        Controller kind (``space-vector``, ``aehr``, ``ibvs``) overriding the scenario's.
     """
 
-    def __init__(self, scenario: Scenario, robot: str | None = None) -> None:
+    def __init__(self, scenario: Scenario, robot: str | None = None, controller: str | None = None) -> None:
         self.scenario = scenario
+        self.params = scenario.controller_params(controller)
+        self.law = control_law(self.params.kind)
         self.robot = get_robot(robot or scenario.robot)
         self.camera = scenario.camera.pinhole()
         self.geometry = scenario.geometry()
@@ -114,7 +120,9 @@ class ClosedLoopSimulator:
         m = tips_world.shape[1]
         priority = np.array([inst.priority for inst in sc.instruments])
         cam = self.camera
-        params = sc.controller
+        params = self.params
+        law = self.law
+        weighting = params.tracking.weighting
         psi_ref = sc.psi_ref
         rcm = self.geometry.p_rcm
 
@@ -131,6 +139,9 @@ class ClosedLoopSimulator:
             "tip_d": np.full((n, m), np.nan),
             "tip_depth": np.full((n, m), np.nan),
             "tip_world": tips_world,
+            "cam_R": np.full((n, 3, 3), np.nan),
+            "roll_error": np.full(n, np.nan),
+            "d_obj": np.full(n, np.nan),
             "track_uv": np.full((n, 2), np.nan),
             "track_d": np.full(n, np.nan),
             "v_cmd": np.full((n, 3), np.nan),
@@ -162,7 +173,7 @@ class ClosedLoopSimulator:
                 r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
                 scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
                                    tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
-                cmd = space_vector_control(obs, scope, memory, cam, params)
+                cmd = law(obs, scope, memory, cam, params)
                 memory = cmd.memory
                 plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
 
@@ -176,6 +187,10 @@ class ClosedLoopSimulator:
                 ts["tip_uv"][k] = uv
                 ts["tip_d"][k] = np.hypot(uv[:, 0] - cam.u0, uv[:, 1] - cam.v0)
                 ts["tip_depth"][k] = z
+                ts["cam_R"][k] = R
+                ts["roll_error"][k] = wrap_angle(lens.psi - psi_ref)
+                if obs.count:
+                    ts["d_obj"][k] = tracking_weights(obs.priority, obs.confidence, obs.count, weighting) @ z[seen]
                 ts["track_uv"][k] = cmd.tracking_point_uv
                 ts["v_cmd"][k] = cmd.p_cam_dot
                 ts["v_track_cam"][k] = cmd.v_track_cam
@@ -197,8 +212,11 @@ class ClosedLoopSimulator:
             ts = {key: val[:done] for key, val in ts.items()}
         ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
         warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
+        definition = sc.controller_params("aehr").definition
         metrics = compute_metrics(ts, camera=cam, robot=self.robot, geometry=self.geometry,
-                                  r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt)
+                                  r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt,
+                                  insertion_band=(sc.safety.insertion_min, sc.safety.insertion_max),
+                                  d_foc=definition.d_foc, eta_0=definition.eta_0)
         metrics.update({
             "scenario": sc.name,
             "robot": self.robot.name,

@@ -12,8 +12,18 @@ from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.rcm import RcmGeometry
 
 
+def lens_angular_speed(cam_R: np.ndarray, dt: float) -> np.ndarray:
+    """Angular speed (rad/s) of the camera between consecutive steps, from its orientations (n, 3, 3)."""
+    if len(cam_R) < 2:
+        return np.zeros(0)
+    rel = np.einsum("kji,kjl->kil", cam_R[:-1], cam_R[1:])  # R_kᵀ·R_k+1
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return np.arccos(cos) / dt
+
+
 def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHRobot, geometry: RcmGeometry,
-                    r_px: float, R_px: float, dt: float) -> dict:
+                    r_px: float, R_px: float, dt: float, insertion_band: tuple[float, float] = (0.0, np.inf),
+                    d_foc: float = 0.08, eta_0: float = 0.15) -> dict:
     """Metrics of one run.
 
     Keys
@@ -34,6 +44,14 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
         Steps whose joints are outside the position limits or whose joint speed exceeds a limit.
     unreachable_steps
         Steps whose requested lens target was out of reach (the step was shortened or held).
+    image_shake
+        Time-mean of the camera's angular speed (rad/s): what the surgeon sees as a shaking image.
+    roll_error_max_rad
+        Largest |β| = |ψ − ψ_ref|, the roll of the image from its reference.
+    insertion_violations
+        Steps with the insertion depth outside the alert bounds (the safety layer's hard band).
+    definition_band_fraction
+        Fraction of steps whose object distance is in focus, ``|d_obj − d_foc| ≤ η_0·d_foc``.
     """
     steps = len(ts["t"])
     tip_uv = ts["tip_uv"]
@@ -49,6 +67,12 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
     path = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if steps > 1 else 0.0
     outside = ~np.all((q >= robot.qlim[0] - 1e-9) & (q <= robot.qlim[1] + 1e-9), axis=1)
     too_fast = np.any(np.abs(ts["qd"]) > robot.qd_max * (1 + 1e-9), axis=1)
+    omega = lens_angular_speed(ts["cam_R"], dt)
+    l = ts["insertion"]
+    lo, hi = insertion_band
+    d_obj = ts["d_obj"]
+    with np.errstate(invalid="ignore"):
+        in_focus = np.abs(d_obj - d_foc) <= eta_0 * d_foc
     return {
         "duration_s": steps * dt,
         "steps": steps,
@@ -65,6 +89,10 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
         "insertion_min_m": float(np.min(ts["insertion"])) if steps else float("nan"),
         "insertion_max_m": float(np.max(ts["insertion"])) if steps else float("nan"),
         "max_joint_speed_ratio": float(np.max(np.abs(ts["qd"]) / robot.qd_max)) if steps else float("nan"),
+        "image_shake": float(omega.mean()) if omega.size else 0.0,
+        "roll_error_max_rad": float(np.max(np.abs(ts["roll_error"]))) if steps else float("nan"),
+        "insertion_violations": int(np.sum((l < lo - 1e-12) | (l > hi + 1e-12))),
+        "definition_band_fraction": float(np.mean(in_focus)) if steps else float("nan"),
         "r_px": r_px,
         "R_px": R_px,
     }

@@ -22,6 +22,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from scopepilot.camera.pinhole import PinholeCamera
+from scopepilot.control.registry import CONTROLLERS, ControllerParams
 from scopepilot.control.space_vector_controller import SpaceVectorControllerParams
 from scopepilot.robot.rcm import RcmGeometry, b4_axes
 from scopepilot.robot.safety import SafetyLimits
@@ -43,13 +44,10 @@ LENGTH_PATHS: tuple[str, ...] = (
     "instruments.*.trajectory.y.terms.*.amplitude",
     "instruments.*.trajectory.z.terms.*.amplitude",
     "instruments.*.trajectory.points.*.xyz",
-    "controller.tracking.profile.v_max",
-    "controller.depth.L1",
-    "controller.depth.F1",
-    "controller.depth.v_max",
-    "controller.depth.zoom.speed",
-    "controller.depth.zoom.min_clearance",
-    "controller.depth.zoom.taper",
+    *(f"{root}.{leaf}" for root in ("controller", "alternatives.space-vector", "alternatives.aehr", "alternatives.ibvs")
+      for leaf in ("tracking.profile.v_max", "depth.L1", "depth.F1", "depth.v_max", "depth.zoom.speed",
+                   "depth.zoom.min_clearance", "depth.zoom.taper", "definition.d_foc", "definition.v_max",
+                   "safe_band.d_safe_min", "safe_band.d_safe_max", "safe_band.v_max", "depth_estimate", "v_max")),
     "safety.insertion_min",
     "safety.insertion_max",
     "safety.tissue_clearance",
@@ -137,7 +135,10 @@ class Scenario(BaseModel):
     roll_reference_deg: float = 0.0
     camera: CameraConfig = Field(default_factory=CameraConfig)
     tissue: Tissue
-    controller: SpaceVectorControllerParams = Field(default_factory=SpaceVectorControllerParams)
+    controller: ControllerParams = Field(default_factory=SpaceVectorControllerParams)
+    #: parameters for the other controllers when ``--controller`` picks them (partial; the rest default,
+    #: and the tracking profile r, R, V_max, K is inherited from ``controller``)
+    alternatives: dict[Literal["space-vector", "aehr", "ibvs"], dict[str, Any]] = Field(default_factory=dict)
     safety: SafetyLimits = Field(default_factory=SafetyLimits)
     duration: float = Field(gt=0.0, le=3600.0, description="simulated time (s)")
     dt: float = Field(0.002, gt=0.0, le=0.1, description="control step (s); 2 ms is a UR e-series cycle")
@@ -175,11 +176,33 @@ class Scenario(BaseModel):
                 f"tissue: the initial lens ({l0 * 1e3:.0f} mm below the RCM) is inside the tissue "
                 f"({tissue_r * 1e3:.0f} mm along the shaft)"
             )
+        for kind in self.alternatives:
+            self.controller_params(kind)  # every alternative must be valid too
         if self.duration / self.dt > 5_000_000:
             raise ValueError("duration/dt: more than 5 million steps; shorten the run or enlarge dt")
         return self
 
     # ---------------------------------------------------------------- derived objects
+    def controller_params(self, kind: str | None = None):
+        """Parameters of controller ``kind`` (default: the scenario's own controller).
+
+        Another kind is built from ``alternatives[kind]``, inheriting the tracking profile of
+        ``controller`` so that controllers compare on the same r, R, V_max and K.
+        """
+        if kind is None or kind == self.controller.kind:
+            return self.controller
+        if kind not in CONTROLLERS:
+            raise ScenarioError(f"controller: unknown controller {kind!r}; choose one of {sorted(CONTROLLERS)}")
+        raw = dict(self.alternatives.get(kind, {}))
+        raw["kind"] = kind
+        raw.setdefault("tracking", self.controller.tracking.model_dump())
+        if kind == "ibvs":
+            raw.setdefault("v_max", self.controller.tracking.profile.v_max)
+        try:
+            return CONTROLLERS[kind][0].model_validate(raw)
+        except ValidationError as err:
+            raise ScenarioError(_format_validation(err, f"scenario {self.name}: alternatives.{kind}")) from None
+
     @property
     def psi_ref(self) -> float:
         """Roll reference ψ_ref (rad)."""
@@ -240,10 +263,18 @@ def _to_si(raw: dict) -> dict:
     return raw
 
 
+#: fields that are discriminated unions: pydantic puts the chosen tag in the error path; users never wrote it
+_UNION_FIELDS = {"controller", "tissue", "trajectory"}
+
+
 def _format_validation(err: ValidationError, where: str) -> str:
     lines = [f"{where}: invalid scenario"]
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        parts = [str(p) for p in e["loc"]]
+        parts = [p for i, p in enumerate(parts) if not (i and parts[i - 1] in _UNION_FIELDS and "." not in p
+                                                         and p in {"space-vector", "aehr", "ibvs", "plane", "sphere",
+                                                                   "sinusoids", "waypoints"})]
+        loc = ".".join(parts) or "(top level)"
         msg = e["msg"].removeprefix("Value error, ")
         lines.append(f"  - {loc}: {msg}")
     return "\n".join(lines)

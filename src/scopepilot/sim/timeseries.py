@@ -18,6 +18,7 @@ def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.nda
     for k, ax in enumerate("xyz"):
         cols[f"lens_{ax}_m"] = ts["p_cam"][:, k]
     cols["roll_psi_rad"] = ts["psi"]
+    cols["roll_error_rad"] = ts["roll_error"]
     cols["insertion_m"] = ts["insertion"]
     cols["tissue_distance_m"] = ts["tissue_distance"]
     cols["rcm_error_m"] = ts["rcm_error"]
@@ -31,6 +32,7 @@ def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.nda
     cols["track_u_px"] = ts["track_uv"][:, 0]
     cols["track_v_px"] = ts["track_uv"][:, 1]
     cols["track_d_px"] = ts["track_d"]
+    cols["object_distance_m"] = ts["d_obj"]
     for k, ax in enumerate("xyz"):
         cols[f"lens_cmd_v{ax}_m_s"] = ts["v_cmd"][:, k]
     for k, ax in enumerate("xyz"):

@@ -26,6 +26,18 @@ controller:
     L1: 50              # L_1: smallest insertion keeping the lens in the cavity [R]
     safety_ratio: 0.8   # λ
     zoom: {enabled: true, speed: 10, min_clearance: 30}
+alternatives:             # parameters of the other controllers (--controller aehr|ibvs); r, R, V_max, K come from above
+  aehr:
+    eta_track: 1.0
+    eta_def: 1.5            # > eta_track (C.17)
+    eta_safe: 2.0           # > eta_track (C.19)
+    definition: {d_foc: 170, eta_0: 0.15}   # focus distance [R]: the seed gives none; chosen near this scene's tip depth
+    safe_band: {d_safe_min: 40, d_safe_max: 150}   # alert bounds = safety.insertion_min/max
+    hand_eye: {mode: coordination, k_beta: 2.0, omega_max: 0.5, beta_0: 0.02}
+  ibvs:
+    gain: 2.0               # 1/s
+    depth: "true"           # or "estimate" with depth_estimate (mm)
+    depth_estimate: 170
 safety:
   insertion_min: 20
   insertion_max: 180

@@ -1,0 +1,153 @@
+"""Seed 000's AEHR controller: decoupled position and attitude (DESIGN.md §6–§8).
+
+Position (lens velocity, base frame)::
+
+    lateral = η_track · (v_track − (v_track·z)·z)
+    axial   = η_track·(v_track·z) + η_safe·λ_safe − η_def·λ_def          along +z_EEF
+
+with ``v_track = V_s(d)·n`` for the fused tracking point (Eq. 14) and priority
+safety > definition > tracking: **while λ_safe ≠ 0 the definition term is zero**, and
+``η_safe > η_track``, ``η_def > η_track`` strictly (C.17 and C.19 need it). Beyond the
+seed: the definition term tapers to zero over ``definition.edge_taper`` before the safe
+band's edge, so it cannot push ``l`` out of the band only for safety to push it back
+(with the pure bang-bang of C3/C4 the two alternate at ±v_max there).
+
+Position-level safety (C4): a safe band ``[d_safe,min, d_safe,max]`` for the insertion
+``l`` inside alert bounds ``[d_alert,min, d_alert,max]`` (the seed spells it "alart"):
+``λ_safe = +v_max`` below the safe band (advance), ``−v_max`` above it (retract), 0 inside.
+The alert bounds are the safety layer's hard band (``safety.insertion_min/max``), where
+any controller's worsening motion is refused.
+
+Attitude: the roll rate of :mod:`scopepilot.control.hand_eye`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from scopepilot.camera.pinhole import PinholeCamera
+from scopepilot.control.definition import DefinitionParams, definition_rate, sharpness_step
+from scopepilot.control.hand_eye import HandEyeParams, roll_rate
+from scopepilot.control.space_vector import SpaceVectorParams, direction, tracking_weights
+from scopepilot.control.state import ControllerMemory, LensCommand, ScopeState, TipObservation
+
+
+class SafeBandParams(BaseModel):
+    """The safe band of the insertion depth (m); the alert bounds come from the safety layer."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    d_safe_min: float = Field(0.04, gt=0.0)
+    d_safe_max: float = Field(0.15, gt=0.0)
+    v_max: float | None = Field(None, gt=0.0, description="speed of λ_safe (m/s); default the tracking V_max")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "SafeBandParams":
+        if not self.d_safe_max > self.d_safe_min:
+            raise ValueError("d_safe_max must exceed d_safe_min")
+        return self
+
+
+class AehrParams(BaseModel):
+    """Parameters of seed 000's controller (SI units)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: Literal["aehr"] = "aehr"
+    tracking: SpaceVectorParams = Field(default_factory=SpaceVectorParams)
+    eta_track: float = Field(1.0, gt=0.0)
+    eta_def: float = Field(1.5, gt=0.0)
+    eta_safe: float = Field(2.0, gt=0.0)
+    definition: DefinitionParams = Field(default_factory=DefinitionParams)
+    safe_band: SafeBandParams = Field(default_factory=SafeBandParams)
+    hand_eye: HandEyeParams = Field(default_factory=HandEyeParams)
+    confidence_floor: float = Field(0.0, ge=0.0, le=1.0, description="tips below this confidence are dropped")
+
+    @model_validator(mode="after")
+    def _priorities(self) -> "AehrParams":
+        if not self.eta_safe > self.eta_track:
+            raise ValueError(f"eta_safe ({self.eta_safe}) must exceed eta_track ({self.eta_track}) strictly (C.19)")
+        if not self.eta_def > self.eta_track:
+            raise ValueError(f"eta_def ({self.eta_def}) must exceed eta_track ({self.eta_track}) strictly (C.17)")
+        return self
+
+
+def safety_rate(l: float, band: SafeBandParams, v_max: float) -> float:
+    """``λ_safe`` (m/s, a rate of l): advance below the safe band, retract above it."""
+    vm = band.v_max if band.v_max is not None else v_max
+    if l < band.d_safe_min:
+        return vm
+    if l > band.d_safe_max:
+        return -vm
+    return 0.0
+
+
+def fused_tip(obs: TipObservation, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Eq. 14 **[R]**: the weighted barycentre of the tips, in pixels and (when known) in 3-D."""
+    uv = weights @ obs.uv
+    p = weights @ obs.cam_p if obs.cam_p is not None else None
+    return uv, p
+
+
+def aehr_control(obs: TipObservation, scope: ScopeState, memory: ControllerMemory, camera: PinholeCamera,
+                 params: AehrParams) -> LensCommand:
+    """One step of the AEHR controller: a pure function of (observation, state, memory, parameters)."""
+    profile = params.tracking.profile
+    keep = np.ones(obs.count, dtype=bool)
+    if obs.confidence is not None and params.confidence_floor > 0:
+        keep = np.asarray(obs.confidence) >= params.confidence_floor
+    n = int(keep.sum())
+    z_axis = scope.z_eef
+    R = scope.base_R_cam
+    sharp_memory = (memory.last_sharpness, memory.best_sharpness, memory.focus_direction)
+    if n:
+        sub = TipObservation(uv=obs.uv[keep], cam_p=None if obs.cam_p is None else obs.cam_p[keep],
+                             confidence=None if obs.confidence is None else np.asarray(obs.confidence)[keep],
+                             priority=None if obs.priority is None else np.asarray(obs.priority)[keep])
+        w = tracking_weights(sub.priority, sub.confidence, n, params.tracking.weighting)
+        s_uv, s_p = fused_tip(sub, w)
+        du, dv = float(s_uv[0] - camera.u0), float(s_uv[1] - camera.v0)
+        ray = s_p if s_p is not None else np.array([du / camera.fu, dv / camera.fv, 1.0])
+        v_track = profile.speed(math.hypot(du, dv)) * direction(ray)
+        d_obj = float(s_p[2]) if s_p is not None else None
+    else:
+        v_track = np.zeros(3)
+        s_uv = np.full(2, np.nan)
+        d_obj = None
+    v_track_base = R @ v_track
+    along = float(v_track_base @ z_axis)
+    lateral = v_track_base - along * z_axis
+
+    lam_safe = safety_rate(scope.insertion, params.safe_band, profile.v_max)
+    lam_def = 0.0
+    if lam_safe == 0.0 and params.definition.enabled and n:
+        if params.definition.mode == "depth" and d_obj is not None:
+            lam_def = definition_rate(d_obj, params.definition, profile.v_max)
+        elif params.definition.mode == "sharpness" and obs.sharpness is not None:
+            lam_def, direction_, best = sharpness_step(obs.sharpness, memory.last_sharpness, memory.best_sharpness,
+                                                       memory.focus_direction, params.definition, profile.v_max)
+            sharp_memory = (obs.sharpness, best, direction_)
+    def_axial = -params.eta_def * lam_def
+    taper = params.definition.edge_taper
+    if def_axial and taper > 0:
+        # Definition may not push l out of the safe band: it slows to zero at the band's edge, or else
+        # safety and definition alternate at ±v_max across the edge (seen in F2 with d_foc beyond the band).
+        room = (params.safe_band.d_safe_max - scope.insertion) if def_axial > 0 else \
+            (scope.insertion - params.safe_band.d_safe_min)
+        def_axial *= max(0.0, min(1.0, room / taper))
+    axial = params.eta_track * along + params.eta_safe * lam_safe + def_axial
+    p_cam_dot = params.eta_track * lateral + axial * z_axis
+
+    hand_eye = params.hand_eye
+    if hand_eye.mode == "b4":
+        psi_target, psi_rate = scope.psi_ref, None
+    else:
+        psi_target, psi_rate = None, roll_rate(scope.psi, scope.psi_ref, hand_eye)
+    next_memory = ControllerMemory(zoom=memory.zoom, last_sharpness=sharp_memory[0],
+                                   best_sharpness=sharp_memory[1], focus_direction=sharp_memory[2])
+    return LensCommand(p_cam_dot=p_cam_dot, psi_target=psi_target, psi_rate=psi_rate, v_track_cam=v_track,
+                       axial_speed=axial, tracking_point_uv=s_uv, memory=next_memory)
