@@ -193,3 +193,22 @@ def test_invalid_config_is_a_clear_error(tmp_path, video):
     cfg.write_text("perception:\n  algorithm_b: {k_size: 4}\n")
     res = runner.invoke(app, ["track", str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
     assert res.exit_code == 2 and "k_size must be odd" in _text(res)
+
+
+def test_truncated_video_keeps_the_frames_read_and_records_the_failure(tmp_path, frames):
+    src = tmp_path / "clip.avi"
+    w = cv2.VideoWriter(str(src), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    for f in frames[:10]:
+        w.write(f.image)
+    w.release()
+    data = src.read_bytes()
+    src.write_bytes(data[: int(len(data) * 0.55)])  # a copy cut short: the index promises 10 frames
+    tips = tmp_path / "t.csv"
+    res = runner.invoke(app, ["track", str(src), "--csv", str(tips), "--out", str(tmp_path / "a.mp4")])
+    assert res.exit_code == 0, res.output
+    rows = _rows(tips)
+    last = int(rows[-1]["frame"])
+    assert 1 <= last < 10
+    assert rows[-1]["n_tips"] == "0" and "corrupt or truncated" in rows[-1]["status"]
+    assert all(r["status"] in ("ok", "no_tips") for r in rows if int(r["frame"]) < last)
+    assert sorted({int(r["frame"]) for r in rows}) == list(range(last + 1))
