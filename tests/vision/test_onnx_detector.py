@@ -27,14 +27,16 @@ def test_letterbox_geometry_matches_ultralytics_rule():
     assert out[0, 0].tolist() == [114, 114, 114]  # grey padding as in training
 
 
-def test_decoder_matches_ultralytics_predictions(shipped_model, frames):
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_decoder_matches_ultralytics_predictions(shipped_model, frames, agnostic):
     ul = pytest.importorskip("ultralytics")
-    det = load_detector(shipped_model, conf=0.25, iou=0.7)
+    det = load_detector(shipped_model, conf=0.25, iou=0.7, agnostic=agnostic)
     ref = ul.YOLO(str(shipped_model), task="detect")
     n_boxes = 0
     for f in frames:
         ours = det.detect(f.image)
-        r = ref.predict(f.image, imgsz=list(det.input_hw), conf=0.25, iou=0.7, device="cpu", verbose=False)[0]
+        r = ref.predict(f.image, imgsz=list(det.input_hw), conf=0.25, iou=0.7, agnostic_nms=agnostic,
+                        device="cpu", verbose=False)[0]
         theirs = r.boxes.xyxy.numpy()
         assert len(ours) == len(theirs)
         order = np.argsort(-r.boxes.conf.numpy())

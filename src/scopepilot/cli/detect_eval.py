@@ -31,6 +31,7 @@ def detect_eval(
     conf: float = typer.Option(0.001, "--conf", min=0.0, max=1.0, help="Confidence threshold (low for mAP)."),
     iou: float = typer.Option(0.7, "--iou", min=0.01, max=1.0, help="NMS IoU threshold."),
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Input size for .pt models (px)."),
+    agnostic: bool = typer.Option(False, "--agnostic", help="Class-agnostic NMS (one box per tip, as `track` runs) instead of the class-wise NMS of Ultralytics' validator."),
 ) -> None:
     from scopepilot.vision import SHIPPED_MODEL, ModelLoadError, OnnxDetector
     from scopepilot.vision.evaluation import class_names_match, evaluate_detector
@@ -48,7 +49,7 @@ def detect_eval(
         m = validate(data, model, imgsz=imgsz, conf=conf, iou=iou)
     else:
         try:
-            det = OnnxDetector(model, conf=conf, iou=iou)
+            det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic)
         except ModelLoadError as exc:
             console.print(f"[red]error:[/red] {exc}")
             raise typer.Exit(2) from exc

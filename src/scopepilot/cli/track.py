@@ -43,6 +43,7 @@ def track(
     fps: float = typer.Option(30.0, "--fps", help="Frame rate for time_s when INPUT is a folder (videos use their own)."),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", min=1, help="Stop after this many frames."),
     threads: int = typer.Option(2, "--threads", min=1, help="ONNX Runtime intra-op threads."),
+    class_nms: bool = typer.Option(False, "--class-nms", help="Class-wise NMS (Ultralytics' default) instead of one box per tip."),
     spin: bool = typer.Option(False, "--spin", help="Busy-waiting ONNX Runtime threads: faster on an idle CPU, slower on a shared one."),
 ) -> None:
     from scopepilot.control.space_vector import SpaceVectorParams
@@ -70,7 +71,7 @@ def track(
         console.print(f"[red]error:[/red] invalid parameters: {exc}")
         raise typer.Exit(2) from exc
     try:
-        detector = load_detector(model, conf=conf, threads=threads, spin=spin)
+        detector = load_detector(model, conf=conf, threads=threads, spin=spin, agnostic=not class_nms)
         source = open_source(input, fps=fps, max_frames=max_frames)
     except (ModelLoadError, SourceError) as exc:
         console.print(f"[red]error:[/red] {exc}")

@@ -21,7 +21,8 @@ SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
 
 
 def load_detector(
-    model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2, spin: bool = False
+    model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2, spin: bool = False,
+    agnostic: bool = True,
 ) -> OnnxDetector:
     """The ONNX Runtime tip detector.
 
@@ -36,13 +37,16 @@ def load_detector(
     spin : bool
         Busy-waiting worker threads: faster on an idle CPU, much slower on a shared one
         (see :class:`OnnxDetector`).
+    agnostic : bool
+        Class-agnostic NMS: one box per tip (default); ``False`` = Ultralytics' class-wise NMS.
 
     Raises
     ------
     ModelLoadError
         When the file is missing or is not a YOLO detection export.
     """
-    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads, spin=spin)
+    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads, spin=spin,
+                        agnostic=agnostic)
 
 
 __all__ = [

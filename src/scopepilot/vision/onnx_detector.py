@@ -4,7 +4,8 @@ The exported graph takes a letterboxed RGB image ``(1, 3, H, W)`` in [0, 1] and 
 ``(1, 4 + C, N)``: per candidate the box ``(cx, cy, w, h)`` in letterboxed input pixels
 and C class scores (already sigmoid). Decoding here: best class per candidate,
 confidence threshold, undo the letterbox, clip to the image, then class-wise
-non-maximum suppression by OpenCV (``cv2.dnn.NMSBoxesBatched``), as Ultralytics does.
+non-maximum suppression by OpenCV (``cv2.dnn.NMSBoxes``, class-agnostic by default, or
+``cv2.dnn.NMSBoxesBatched``, class-wise), in the order Ultralytics uses.
 
 The detector is picklable: the ONNX Runtime session is rebuilt in the receiving process,
 so worker processes can each hold one.
@@ -83,6 +84,10 @@ class OnnxDetector:
         Most detections kept per frame.
     threads : int
         ONNX Runtime intra-op threads (2 on the project's 2-core target).
+    agnostic : bool
+        Class-agnostic NMS (default): one box per tip even when the classes compete, so
+        a tip is not counted twice in the fusion. ``False`` is Ultralytics' default
+        (class-wise NMS).
     spin : bool
         Let idle ONNX Runtime worker threads busy-wait. Fastest on an otherwise idle CPU
         (8.4 vs 11.6 ms per frame with 2 threads on the 2-core target), but 2–3× slower
@@ -100,6 +105,7 @@ class OnnxDetector:
         threads: int = 2,
         class_names: Sequence[str] | None = None,
         spin: bool = False,
+        agnostic: bool = True,
     ) -> None:
         if not 0.0 <= conf <= 1.0 or not 0.0 < iou <= 1.0:
             raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
@@ -108,6 +114,7 @@ class OnnxDetector:
         if self.threads < 1:
             raise ValueError(f"onnx detector: threads must be >= 1, got {threads}")
         self.spin = bool(spin)
+        self.agnostic = bool(agnostic)
         self._override_names = list(class_names) if class_names is not None else None
         self._open()
 
@@ -189,8 +196,11 @@ class OnnxDetector:
         # NMS in letterboxed pixels on unclipped boxes, then undo the letterbox and clip:
         # the order Ultralytics uses, so that both keep the same boxes
         rects = np.stack([boxes[:, 0] - boxes[:, 2] / 2, boxes[:, 1] - boxes[:, 3] / 2, boxes[:, 2], boxes[:, 3]], 1)
-        idx = cv2.dnn.NMSBoxesBatched(rects.tolist(), conf.astype(float).tolist(), cls.astype(int).tolist(),
-                                      self.conf, self.iou)
+        if self.agnostic:
+            idx = cv2.dnn.NMSBoxes(rects.tolist(), conf.astype(float).tolist(), self.conf, self.iou)
+        else:
+            idx = cv2.dnn.NMSBoxesBatched(rects.tolist(), conf.astype(float).tolist(), cls.astype(int).tolist(),
+                                          self.conf, self.iou)
         idx = np.asarray(idx, dtype=int).reshape(-1)
         idx = idx[np.argsort(-conf[idx], kind="stable")][: self.max_det]
         gx, gy = gain
