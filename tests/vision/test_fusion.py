@@ -51,3 +51,11 @@ def test_fused_point_lies_in_the_bounding_box_of_the_tips(ps):
     assert min(us) - 1e-9 <= tp.u <= max(us) + 1e-9
     assert min(vs) - 1e-9 <= tp.v <= max(vs) + 1e-9
     assert math.isclose(sum(tp.weights), sum(c for *_, c in ps))
+
+
+@pytest.mark.parametrize("field", ["u", "v", "w", "confidence"])
+def test_nan_detection_is_rejected_with_a_clear_message(field):
+    kw = dict(u=10.0, v=10.0, w=5.0, h=5.0, confidence=0.5, class_id=0, class_name="grasper")
+    kw[field] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        Detection(**kw)

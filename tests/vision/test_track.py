@@ -212,3 +212,42 @@ def test_truncated_video_keeps_the_frames_read_and_records_the_failure(tmp_path,
     assert rows[-1]["n_tips"] == "0" and "corrupt or truncated" in rows[-1]["status"]
     assert all(r["status"] in ("ok", "no_tips") for r in rows if int(r["frame"]) < last)
     assert sorted({int(r["frame"]) for r in rows}) == list(range(last + 1))
+
+
+def test_tips_mode_commands_the_weighted_sum_over_tips(tmp_path, frames):
+    from scopepilot.camera.pinhole import PinholeCamera
+    from scopepilot.control.space_vector import directions
+
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i}.png"), frames[i].image)
+    tips = tmp_path / "t.csv"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("space_vector:\n  weighting: priority\n  profile: {r_px: 30, R_px: 250, v_max: 0.1}\n")
+    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips), "--mode", "tips", "--config", str(cfg)])
+    assert res.exit_code == 0, res.output
+    cam = PinholeCamera.from_hfov(640, 480, math.radians(70))
+    prof = SpeedProfile(r_px=30, R_px=250, v_max=0.1)
+    checked = 0
+    for fr in range(3):
+        rs = [r for r in _rows(tips) if r["frame"] == str(fr) and r["u_px"]]
+        used = [r for r in rs if float(r["confidence"]) >= 0.25]  # the fusion's confidence floor
+        if not used:
+            continue
+        uv = np.array([[float(r["u_px"]), float(r["v_px"])] for r in used])
+        gamma = np.array([float(r["confidence"]) for r in used])
+        gamma /= gamma.sum()
+        d = np.hypot(uv[:, 0] - 320, uv[:, 1] - 240)
+        v = (gamma * prof.speeds(d)) @ directions(cam.backproject(uv, 1.0))
+        assert float(rs[0]["cmd_speed_m_s"]) == pytest.approx(np.linalg.norm(v), abs=2e-5)
+        if np.linalg.norm(v) > 0:
+            got = np.array([float(rs[0][c]) for c in ("cmd_dir_x", "cmd_dir_y", "cmd_dir_z")])
+            assert got == pytest.approx(v / np.linalg.norm(v), abs=1e-4)
+        checked += 1
+    assert checked >= 2
+
+
+def test_missing_camera_is_a_clear_error(tmp_path):
+    res = runner.invoke(app, ["track", "9", "--csv", str(tmp_path / "t.csv")])
+    assert res.exit_code == 2 and "camera 9 could not be opened" in _text(res)
