@@ -31,6 +31,9 @@ def test_table_ii_darknet53_has_three_heads_at_80x60_40x30_20x15():
     assert reps == ["Bottleneck"] * 5 or all(r in ("Bottleneck", "Sequential") for r in reps)
     counts = [len(m.model[i]) if m.model[i].__class__.__name__ == "Sequential" else 1 for i in (2, 4, 6, 8, 10)]
     assert counts == [1, 2, 8, 8, 4]
+    block = m.model[2]  # Darknet residual: 1x1 halving the channels, then 3x3 back
+    assert block.cv1.conv.kernel_size == (1, 1) and block.cv2.conv.kernel_size == (3, 3) and block.add
+    assert block.cv1.conv.out_channels == 32 and block.cv2.conv.out_channels == 64
 
 
 def test_appendix_d2_yolov5s_focus_csp_at_608():
