@@ -251,3 +251,12 @@ def test_tips_mode_commands_the_weighted_sum_over_tips(tmp_path, frames):
 def test_missing_camera_is_a_clear_error(tmp_path):
     res = runner.invoke(app, ["track", "9", "--csv", str(tmp_path / "t.csv")])
     assert res.exit_code == 2 and "camera 9 could not be opened" in _text(res)
+
+
+def test_unwritable_output_video_is_a_clear_error_and_keeps_rows(tmp_path, video):
+    tips = tmp_path / "t.csv"
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where a folder should be")
+    res = runner.invoke(app, ["track", str(video), "--csv", str(tips), "--out", str(blocker / "a.mp4")])
+    assert res.exit_code == 1 and "rows so far" in _text(res)
+    assert len(_rows(tips)) >= 1

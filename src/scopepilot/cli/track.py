@@ -87,6 +87,9 @@ def track(
         except KeyboardInterrupt:
             console.print(f"[yellow]interrupted[/yellow]: rows so far are in {csv}")
             raise typer.Exit(130)
+        except (RuntimeError, OSError) as exc:  # e.g. the annotated video cannot be written
+            console.print(f"[red]error:[/red] {exc}; rows so far are in {csv}")
+            raise typer.Exit(1) from exc
     console.print(
         f"{summary.frames} frames ({summary.frames_with_tips} with tips, {summary.bad_frames} unreadable) "
         f"in {summary.wall_s:.1f} s = {summary.fps:.1f} frames/s → {csv}" + (f", {out}" if out else "")

@@ -10,6 +10,7 @@ row with its reason in ``status``; nothing computed before is lost.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
@@ -93,8 +94,6 @@ def run_track(
     on_frame : callable, optional
         Called with the frame index after each frame (progress bar).
     """
-    import time
-
     clock = clock or time.perf_counter
     summary = TrackSummary()
     writer: cv2.VideoWriter | None = None
