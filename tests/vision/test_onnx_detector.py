@@ -94,3 +94,27 @@ def test_nan_outputs_are_dropped_not_turned_into_detections(shipped_model):
     raw[:, 2] = [200, 120, 30, 30, 0.1, 0.8]
     out = det.decode(raw, (0.5, 0.5), (0.0, 8.0), (640, 480))
     assert [(d.class_id, round(d.u), round(d.v)) for d in out] == [(0, 200, 184), (1, 400, 224)]
+
+
+@pytest.mark.parametrize("arch", ["yolo11n.yaml", "yolov5nu.yaml"])
+def test_decoder_matches_ultralytics_on_yolo11_and_v5u_heads(arch, frames, tmp_path, monkeypatch):
+    """Untrained networks from Ultralytics' own yamls (80 classes), class biases spread so that
+    hundreds of candidates pass: the decoder must keep the same boxes as Ultralytics."""
+    ul = pytest.importorskip("ultralytics")
+    torch = pytest.importorskip("torch")
+    monkeypatch.chdir(tmp_path)  # the export lands beside the model, here the working folder
+    torch.manual_seed(0)
+    model = ul.YOLO(arch)
+    for branch in model.model.model[-1].cv3:
+        bias = branch[-1].bias
+        bias.data[:] = torch.linspace(-2, 9, bias.numel())
+    path = model.export(format="onnx", imgsz=[256, 320], opset=17, dynamic=False, simplify=False, device="cpu")
+    ref = ul.YOLO(path, task="detect")
+    det = OnnxDetector(path, conf=0.5, iou=0.7, agnostic=False)
+    assert len(det.class_names) == 80
+    for f in frames[:2]:
+        ours = det.detect(f.image)
+        r = ref.predict(f.image, imgsz=[256, 320], conf=0.5, iou=0.7, device="cpu", verbose=False)[0]
+        theirs = r.boxes.xyxy.numpy()[np.argsort(-r.boxes.conf.numpy(), kind="stable")]
+        assert len(ours) == len(theirs) > 50
+        assert np.max(np.abs(np.array([d.xyxy for d in ours]) - theirs)) <= 1.0
