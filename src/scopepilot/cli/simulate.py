@@ -17,6 +17,7 @@ console = Console(stderr=True)
 
 @app.command(help="""Run a scenario closed loop on the simulated robot and write its results.
 
+--controller picks the control law: space-vector (seed 001), aehr (seed 000) or ibvs.
 Writes into --out: metrics.json, timeseries.csv (one row per control step), PNG figures
 (pixel distance vs time, tip paths in the image, lens path in 3-D, joints) and
 report.html. --scenario all runs the six scenarios of seed 001 Appendix F (F2, IV-A,
@@ -28,6 +29,9 @@ def simulate(
                                                  help="Your own scenario YAML (overrides --scenario)."),
     robot: Optional[str] = typer.Option(None, "--robot", "-r",
                                         help="ur3 or mycobot_pro600 (default: the scenario's robot)."),
+    controller: Optional[str] = typer.Option(
+        None, "--controller", "-c",
+        help="space-vector (seed 001), aehr (seed 000) or ibvs (classic baseline); default: the scenario's."),
     out: Path = typer.Option(Path("runs/sim"), "--out", "-o", help="Output folder."),
     duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
     dt: Optional[float] = typer.Option(None, help="Override the control step (s); default 0.002."),
@@ -47,7 +51,7 @@ def simulate(
         if duration is not None or dt is not None:
             update = {k: v for k, v in (("duration", duration), ("dt", dt)) if v is not None}
             jobs = [(type(sc).model_validate({**sc.model_dump(), **update}), o) for sc, o in jobs]
-        sims = [(ClosedLoopSimulator(sc, robot=robot), o) for sc, o in jobs]
+        sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
     except (ScenarioError, ValueError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)
@@ -57,7 +61,7 @@ def simulate(
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
         for sim, folder in sims:
-            task = progress.add_task(f"{sim.scenario.name} on {sim.robot.name}", total=None)
+            task = progress.add_task(f"{sim.scenario.name} / {sim.params.kind} on {sim.robot.name}", total=None)
             result = sim.run(progress=lambda done, total, task=task: progress.update(task, completed=done, total=total))
             paths = write_run(result, folder, with_figures=figures)
             for w in result.warnings:
@@ -69,11 +73,11 @@ def simulate(
             summary.append((result.metrics, paths["report"]))
 
     table = Table(title="scopepilot simulate")
-    for col in ("scenario", "robot", "pixel error mean (px)", "inside R", "in view", "RCM error max (m)",
+    for col in ("scenario", "controller", "robot", "pixel error mean (px)", "inside R", "in view", "RCM error max (m)",
                 "unreachable", "real-time ×"):
         table.add_column(col)
     for m, _ in summary:
-        table.add_row(m["scenario"], m["robot"], f"{m['pixel_error_mean_px']:.1f}", f"{m['inside_R_fraction']:.3f}",
+        table.add_row(m["scenario"], m["controller"], m["robot"], f"{m['pixel_error_mean_px']:.1f}", f"{m['inside_R_fraction']:.3f}",
                       f"{m['in_view_fraction']:.3f}", f"{m['rcm_error_max_m']:.1e}", str(m["unreachable_steps"]),
                       f"{m['realtime_factor']:.1f}")
     Console().print(table)

@@ -103,7 +103,7 @@ def aehr_control(obs: TipObservation, scope: ScopeState, memory: ControllerMemor
     n = int(keep.sum())
     z_axis = scope.z_eef
     R = scope.base_R_cam
-    sharp_memory = (memory.last_sharpness, memory.best_sharpness, memory.focus_direction)
+    focus = memory.focus
     if n:
         sub = TipObservation(uv=obs.uv[keep], cam_p=None if obs.cam_p is None else obs.cam_p[keep],
                              confidence=None if obs.confidence is None else np.asarray(obs.confidence)[keep],
@@ -128,9 +128,7 @@ def aehr_control(obs: TipObservation, scope: ScopeState, memory: ControllerMemor
         if params.definition.mode == "depth" and d_obj is not None:
             lam_def = definition_rate(d_obj, params.definition, profile.v_max)
         elif params.definition.mode == "sharpness" and obs.sharpness is not None:
-            lam_def, direction_, best = sharpness_step(obs.sharpness, memory.last_sharpness, memory.best_sharpness,
-                                                       memory.focus_direction, params.definition, profile.v_max)
-            sharp_memory = (obs.sharpness, best, direction_)
+            lam_def, focus = sharpness_step(obs.sharpness, memory.focus, params.definition, profile.v_max)
     def_axial = -params.eta_def * lam_def
     taper = params.definition.edge_taper
     if def_axial and taper > 0:
@@ -147,7 +145,6 @@ def aehr_control(obs: TipObservation, scope: ScopeState, memory: ControllerMemor
         psi_target, psi_rate = scope.psi_ref, None
     else:
         psi_target, psi_rate = None, roll_rate(scope.psi, scope.psi_ref, hand_eye)
-    next_memory = ControllerMemory(zoom=memory.zoom, last_sharpness=sharp_memory[0],
-                                   best_sharpness=sharp_memory[1], focus_direction=sharp_memory[2])
+    next_memory = memory if focus is memory.focus else ControllerMemory(zoom=memory.zoom, focus=focus)
     return LensCommand(p_cam_dot=p_cam_dot, psi_target=psi_target, psi_rate=psi_rate, v_track_cam=v_track,
                        axial_speed=axial, tracking_point_uv=s_uv, memory=next_memory)

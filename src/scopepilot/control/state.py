@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scopepilot.control.definition import FocusSearch
 from scopepilot.control.depth import ZoomMode
 
 
@@ -56,9 +57,7 @@ class ControllerMemory:
     """The little state a controller carries from one step to the next."""
 
     zoom: ZoomMode = "hold"  # space-vector: zoom hysteresis
-    last_sharpness: float | None = None  # AEHR, sharpness mode: extremum seeking
-    best_sharpness: float = 0.0
-    focus_direction: int = 1
+    focus: FocusSearch = FocusSearch()  # AEHR, sharpness mode: the focus search
 
 
 @dataclass(frozen=True)
