@@ -26,7 +26,6 @@ import numpy as np
 from scopepilot.robot._kernels import njit
 
 _Y0 = np.array([0.0, 1.0, 0.0])
-_X0 = np.array([1.0, 0.0, 0.0])
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -46,12 +45,17 @@ def rigid_inverse(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def b4_axes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(x_B4, y_B4)`` of B.4 for the shaft direction ``z`` (unit, base frame)."""
-    c = _cross(_Y0, z)
-    n = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
-    x = c / n if n >= 1e-9 else _X0.copy()
-    return x, _cross(z, x)
+@njit(cache=True)
+def _b4(zx, zy, zz):
+    """B.4 for a unit shaft direction z: (x_B4, y_B4) as six floats (compiled)."""
+    # x_B4 = y0 × z / ‖y0 × z‖ = (zz, 0, −zx) / √(zx² + zz²); x0 where that vanishes
+    n = math.sqrt(zz * zz + zx * zx)
+    if n >= 1e-9:
+        bx, by, bz = zz / n, 0.0, -zx / n
+    else:
+        bx, by, bz = 1.0, 0.0, 0.0
+    # y_B4 = z × x_B4
+    return bx, by, bz, zy * bz - zz * by, zz * bx - zx * bz, zx * by - zy * bx
 
 
 @njit(cache=True)
@@ -64,14 +68,7 @@ def _g(p_rcm, L, p_cam, psi):
         T[3, 3] = -1.0  # flag: undefined shaft direction
         return T
     zx, zy, zz = dx / l, dy / l, dz / l
-    # x_B4 = y0 × z / ‖y0 × z‖ = (zz, 0, −zx) / √(zx² + zz²)
-    n = math.sqrt(zz * zz + zx * zx)
-    if n >= 1e-9:
-        bx, by, bz = zz / n, 0.0, -zx / n
-    else:
-        bx, by, bz = 1.0, 0.0, 0.0
-    # y_B4 = z × x_B4
-    cx, cy, cz = zy * bz - zz * by, zz * bx - zx * bz, zx * by - zy * bx
+    bx, by, bz, cx, cy, cz = _b4(zx, zy, zz)
     c, s = math.cos(psi), math.sin(psi)
     T[0, 0], T[1, 0], T[2, 0] = c * bx + s * cx, c * by + s * cy, c * bz + s * cz
     T[0, 1], T[1, 1], T[2, 1] = -s * bx + c * cx, -s * by + c * cy, -s * bz + c * cz
@@ -88,18 +85,19 @@ def _g_inverse(T, p_rcm, L):
     ex, ey, ez = T[0, 3], T[1, 3], T[2, 3]
     p_cam = np.empty(3)
     p_cam[0], p_cam[1], p_cam[2] = ex + L * zx, ey + L * zy, ez + L * zz
-    n = math.sqrt(zz * zz + zx * zx)
-    if n >= 1e-9:
-        bx, by, bz = zz / n, 0.0, -zx / n
-    else:
-        bx, by, bz = 1.0, 0.0, 0.0
-    cx, cy, cz = zy * bz - zz * by, zz * bx - zx * bz, zx * by - zy * bx
+    bx, by, bz, cx, cy, cz = _b4(zx, zy, zz)
     xx, xy, xz = T[0, 0], T[1, 0], T[2, 0]
     psi = math.atan2(xx * cx + xy * cy + xz * cz, xx * bx + xy * by + xz * bz)
     rx, ry, rz = p_rcm[0] - ex, p_rcm[1] - ey, p_rcm[2] - ez
     along = rx * zx + ry * zy + rz * zz
     px, py, pz = rx - along * zx, ry - along * zy, rz - along * zz
     return p_cam, psi, L - along, math.sqrt(px * px + py * py + pz * pz)
+
+
+def b4_axes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x_B4, y_B4)`` of B.4 for the shaft direction ``z`` (unit, base frame)."""
+    bx, by, bz, cx, cy, cz = _b4(float(z[0]), float(z[1]), float(z[2]))
+    return np.array([bx, by, bz]), np.array([cx, cy, cz])
 
 
 def wrap_angle(a: float) -> float:
