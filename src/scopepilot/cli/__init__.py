@@ -4,6 +4,8 @@ from scopepilot.cli.app import app
 from scopepilot.cli import simulate as _simulate  # noqa: F401  (registers `simulate`)
 from scopepilot.cli import params as _params  # noqa: F401  (registers `params`)
 from scopepilot.cli import stats as _stats  # noqa: F401  (registers `stats`)
+from scopepilot.cli import compare as _compare  # noqa: F401  (registers `compare`)
+from scopepilot.cli import scenario as _scenario  # noqa: F401  (registers `scenario`)
 from scopepilot.cli import detect_eval as _detect_eval  # noqa: F401  (registers `detect-eval`)
 from scopepilot.cli import track as _track  # noqa: F401  (registers `track`)
 from scopepilot.cli import train as _train  # noqa: F401  (registers `train`, `make-tip-data`)
