@@ -2,22 +2,29 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-# Extras the test suite needs; the stamp is rebuilt whenever pyproject.toml changes.
-EXTRAS ?= test
-STAMP  := $(VENV)/.installed-$(EXTRAS)
+# Stamps are rebuilt whenever pyproject.toml changes. The demo needs only the package; the
+# tests also need the test extra (roboticstoolbox, ray, ultralytics + torch: a large install).
+CORE   := $(VENV)/.installed-core
+STAMP  := $(VENV)/.installed-test
 
 .PHONY: install demo test bench clean
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
+
+$(CORE): pyproject.toml | $(VENV)/bin/python
+	$(BIN)/python -m pip install -q -e .
+	touch $@
+
+$(STAMP): pyproject.toml | $(VENV)/bin/python
+	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $@
 
 install: $(STAMP)
 
 ## demo: run the default closed-loop simulation (scenario IV-D, simulated UR3) and print the report path
-demo: $(STAMP)
+demo: $(CORE)
 	$(BIN)/scopepilot simulate --scenario IV-D --robot ur3 --out runs/demo
 
 ## test: install what the tests need and run them

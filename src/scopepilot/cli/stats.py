@@ -103,7 +103,9 @@ def stats(
     except ValidationError as e:
         typer.echo(f"Error: {e.errors()[0]['msg'].removeprefix('Value error, ')}", err=True)
         raise typer.Exit(2) from None
-    factory = DefaultDetectorFactory(str(model)) if model else None
+    # One worker in this process may use both cores for inference; a pool runs one thread per worker.
+    threads = 2 if workers == 1 else 1
+    factory = DefaultDetectorFactory(str(model) if model else None, threads=threads)
     try:
         with RichProgress(console) as progress:
             report, table = run_stats(source, out, kind.value, width, height, config, factory,

@@ -32,10 +32,14 @@ class DefaultDetectorFactory:
     ----------
     model_path : str or None
         Detector model file; None for the package's default model.
+    threads : int
+        ONNX Runtime threads per worker. One by default: the engine already runs one
+        worker per core, and more threads than cores slow every worker down.
     """
 
-    def __init__(self, model_path: str | None = None) -> None:
+    def __init__(self, model_path: str | None = None, threads: int = 1) -> None:
         self.model_path = model_path
+        self.threads = threads
 
     def cache_key(self) -> str:
         if self.model_path and Path(self.model_path).is_file():
@@ -51,10 +55,10 @@ class DefaultDetectorFactory:
                 "video SOURCE needs the tip detector, but scopepilot.vision.load_detector "
                 f"cannot be imported ({e}); install scopepilot with its vision package, or "
                 "run `stats` on labels (EndoVis JSON, YOLO folder, track CSV) instead") from None
-        return load_detector(model_path=self.model_path)
+        return load_detector(model_path=self.model_path, threads=self.threads)
 
     def __repr__(self) -> str:
-        return f"DefaultDetectorFactory({self.model_path!r})"
+        return f"DefaultDetectorFactory({self.model_path!r}, threads={self.threads})"
 
 
 def is_video(path: Path) -> bool:
