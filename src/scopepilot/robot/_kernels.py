@@ -173,6 +173,8 @@ def ik_branches(dh, qlim, T, q_near):
     for i1 in range(2):
         t1 = psi + phi if i1 == 0 else psi + math.pi - phi
         s1, c1 = math.sin(t1), math.cos(t1)
+        _inv_link(dh[0, 0], dh[1, 0], d1, t1, Ainv1)
+        _mul(Ainv1, T, M1)  # shared by the four branches of this shoulder
         # z1ᵀ·R06 = [s5 c6, −s5 s6, c5]. θ1 put the wrist centre at p05·z1 = d4, so this c5 equals the
         # positional (p06·z1 − d4)/d6; atan2 keeps θ5 accurate near the wrist singularity, where acos is not.
         r0 = s1 * T[0, 0] - c1 * T[1, 0]
@@ -186,10 +188,8 @@ def ik_branches(dh, qlim, T, q_near):
                 t6 = q_near[5] + dh[3, 5]  # wrist singular: θ6 free, keep the current one
             else:
                 t6 = math.atan2(-sign * r1, sign * r0)
-            _inv_link(dh[0, 0], dh[1, 0], d1, t1, Ainv1)
             _inv_link(dh[0, 4], dh[1, 4], dh[2, 4], t5, Ainv5)
             _inv_link(dh[0, 5], dh[1, 5], d6, t6, Ainv6)
-            _mul(Ainv1, T, M1)
             _mul(M1, Ainv6, M2)
             _mul(M2, Ainv5, T14)
             x, y = T14[0, 3], T14[1, 3]
