@@ -73,14 +73,14 @@ def simulate(
             summary.append((result.metrics, paths["report"]))
 
     table = Table(title="scopepilot simulate")
-    for col in ("scenario", "controller", "robot", "pixel error mean (px)", "inside R", "in view", "RCM error max (m)",
-                "unreachable", "real-time ×"):
-        table.add_column(col)
+    for col in ("scenario", "controller", "robot", "error mean px", "inside R", "in view", "RCM max m",
+                "unreachable", "× real time"):
+        table.add_column(col, no_wrap=True)
     for m, _ in summary:
         table.add_row(m["scenario"], m["controller"], m["robot"], f"{m['pixel_error_mean_px']:.1f}", f"{m['inside_R_fraction']:.3f}",
                       f"{m['in_view_fraction']:.3f}", f"{m['rcm_error_max_m']:.1e}", str(m["unreachable_steps"]),
                       f"{m['realtime_factor']:.1f}")
-    Console().print(table)
+    Console(width=max(120, Console().width)).print(table)
     for _, report in summary:
         print(f"report: {report}")
     if failed:
