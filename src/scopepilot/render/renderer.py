@@ -1,0 +1,139 @@
+"""Headless rendering of the endoscope view: colour, depth and segmentation at the scenario's intrinsics.
+
+MuJoCo's camera looks along its −z with y up; scopepilot's camera frame is OpenCV's (z
+forward, x right, y down). The scene's camera body is posed with ``base_R_mj = base_R_cam ·
+diag(1, −1, −1)``. The intrinsics are imposed by writing the OpenGL frustum of the scene
+camera directly (MuJoCo's ``fovy`` alone cannot express an off-centre principal point):
+with near plane ``n`` and OpenCV pixel centres at integer coordinates (pixel ``i`` covers
+``[i − ½, i + ½]``),
+
+    left = −(u0 + ½)·n/fu,  right = (W − ½ − u0)·n/fu,
+    top  = +(v0 + ½)·n/fv,  bottom = −(H − ½ − v0)·n/fv,
+
+(OpenGL's y is up, so the image top is ``+y``). MuJoCo stores this as a centre offset
+``frustum_center = (left + right)/2`` and derives the half-width from the viewport's
+aspect ratio, so pixels must be square (``fu = fv``). ``tests/render/test_intrinsics.py``
+checks the result against :class:`~scopepilot.camera.pinhole.PinholeCamera` to 0.5 px.
+
+The GL back end is ``MUJOCO_GL`` (``egl`` by default here, falling back to ``osmesa``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scopepilot.camera.pinhole import PinholeCamera
+
+
+from scopepilot.render.gl import GL_BACKEND  # noqa: E402,F401  (before mujoco)
+
+import mujoco  # noqa: E402  (after the GL back end is chosen)
+
+from scopepilot.render.scene import EndoscopeScene  # noqa: E402
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One render of the endoscope view.
+
+    Attributes
+    ----------
+    bgr : (H, W, 3) uint8
+        Colour image, OpenCV channel order.
+    depth : (H, W) float32
+        Depth along the optical axis (m), the OpenCV ``z`` of the surface seen at each pixel;
+        ``inf`` where nothing is hit.
+    instrument : (H, W) int16
+        Instrument index per pixel, −1 for tissue or background.
+    tip_region : (H, W) bool
+        True on the jaws and collar (the tip region) of any instrument.
+    geom : (H, W) int32
+        MuJoCo geom id per pixel (−1: background).
+    """
+
+    bgr: np.ndarray
+    depth: np.ndarray
+    instrument: np.ndarray
+    tip_region: np.ndarray
+    geom: np.ndarray
+
+
+class EndoscopeRenderer:
+    """Renders an :class:`EndoscopeScene` from the lens pose at the camera's intrinsics.
+
+    Parameters
+    ----------
+    scene : EndoscopeScene
+    camera : PinholeCamera, optional
+        Default: the scenario's camera. Pixels must be square (``fu = fv``).
+
+    Raises
+    ------
+    ValueError
+        For non-square pixels or an image larger than 4096 px.
+    """
+
+    def __init__(self, scene: EndoscopeScene, camera: PinholeCamera | None = None) -> None:
+        self.scene = scene
+        self.camera = cam = camera or scene.scenario.camera.pinhole()
+        if abs(cam.fu - cam.fv) > 1e-6 * cam.fu:
+            raise ValueError(f"renderer: MuJoCo renders square pixels only; got fu={cam.fu}, fv={cam.fv}")
+        if max(cam.width, cam.height) > 4096:
+            raise ValueError("renderer: image larger than 4096 px")
+        m = scene.model
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, cam.width)
+        m.vis.global_.offheight = max(m.vis.global_.offheight, cam.height)
+        self._r = mujoco.Renderer(m, cam.height, cam.width)
+        self._uploaded_texture = True
+
+    def close(self) -> None:
+        self._r.close()
+
+    def __enter__(self) -> "EndoscopeRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def upload_texture(self) -> None:
+        """Send a texture changed with :meth:`EndoscopeScene.set_texture` to the GL context."""
+        self._r._gl_context.make_current()
+        mujoco.mjr_uploadTexture(self.scene.model, self._r._mjr_context, self.scene.texture_id)
+
+    def _set_frustum(self) -> None:
+        cam = self.camera
+        for gl in self._r.scene.camera:
+            n = gl.frustum_near
+            left = -(cam.u0 + 0.5) * n / cam.fu
+            right = (cam.width - 0.5 - cam.u0) * n / cam.fu
+            gl.frustum_center = 0.5 * (left + right)
+            gl.frustum_width = 0.5 * (right - left)
+            gl.frustum_top = (cam.v0 + 0.5) * n / cam.fv
+            gl.frustum_bottom = -(cam.height - 0.5 - cam.v0) * n / cam.fv
+
+    def render(self, color: bool = True) -> RenderedFrame:
+        """Render the scene as posed by :meth:`EndoscopeScene.pose`: colour (unless ``color=False``), depth, segmentation."""
+        r = self._r
+        r.update_scene(self.scene.data, camera=self.scene.camera_id)
+        self._set_frustum()
+        if color:
+            rgb = r.render()
+            bgr = np.ascontiguousarray(rgb[..., ::-1])
+        else:
+            bgr = np.zeros((self.camera.height, self.camera.width, 3), np.uint8)
+        r.enable_depth_rendering()
+        depth = r.render()
+        r.disable_depth_rendering()
+        r.enable_segmentation_rendering()
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
+        hit = geom >= 0
+        instrument = np.full(geom.shape, -1, np.int16)
+        instrument[hit] = self.scene.geom_instrument[geom[hit]]
+        tip_region = np.zeros(geom.shape, bool)
+        tip_region[hit] = self.scene.geom_is_tip[geom[hit]]
+        depth = np.where(hit, depth, np.inf).astype(np.float32)
+        return RenderedFrame(bgr=bgr, depth=depth, instrument=instrument, tip_region=tip_region, geom=geom)
