@@ -49,8 +49,8 @@ class SceneConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     texture_seed: int = 0
-    texture_size: int = Field(512, ge=32, le=2048)
-    tissue_extent: float = Field(0.40, gt=0.0, description="side of the tissue patch (m)")
+    texture_size: int = Field(1024, ge=32, le=2048)
+    tissue_extent: float = Field(0.30, gt=0.0, description="side of the tissue patch (m)")
     relief: float = Field(0.004, ge=0.0, le=0.03, description="peak-to-peak tissue relief (m)")
     trocars: list[tuple[float, float, float]] | None = Field(
         None, description="trocar point per instrument, base frame (m); default: fanned around the RCM")
@@ -62,7 +62,7 @@ class SceneConfig(BaseModel):
     jaw_open_deg: float = Field(20.0, ge=0.0, le=60.0, description="largest half-opening of the jaws")
     jaw_period: float = Field(2.0, gt=0.0, description="open-close period (s)")
     light_cutoff_deg: float = Field(55.0, gt=0.0, le=90.0)
-    light_attenuation: tuple[float, float, float] = (0.25, 0.0, 90.0)
+    light_attenuation: tuple[float, float, float] = (0.3, 0.0, 60.0)
     tissue_specular: float = Field(0.35, ge=0.0, le=1.0)
     markers: list[tuple[float, float, float]] = Field(
         default_factory=list, description="calibration spheres (base frame, m), e.g. to check the intrinsics")
@@ -178,7 +178,6 @@ class EndoscopeScene:
         self.geom_is_tip = np.zeros(m.ngeom, dtype=bool)
         for ins in self.instruments:
             self.geom_is_tip[list(ins.tip_geoms)] = True
-        self.base_specular = float(cfg.tissue_specular)
         self.marker_geoms = tuple(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"marker{k}")
                                   for k in range(len(cfg.markers)))
         self.tissue_material = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, "organ")
@@ -256,7 +255,7 @@ class EndoscopeScene:
       <camera name="endoscope" pos="0 0 0" fovy="60"/>
       <light name="scope_light" mode="fixed" pos="0 0 0" dir="0 0 -1" directional="false" castshadow="false"
              cutoff="{cfg.light_cutoff_deg:.4g}" exponent="3" attenuation="{a0:.6g} {a1:.6g} {a2:.6g}"
-             diffuse="1.0 0.97 0.92" specular="0.6 0.6 0.6" ambient="0.02 0.02 0.02"/>
+             diffuse="1.4 1.36 1.3" specular="0.6 0.6 0.6" ambient="0.05 0.05 0.05"/>
     </body>
     {"".join(inst_xml)}
     {markers}

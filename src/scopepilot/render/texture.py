@@ -17,8 +17,8 @@ def _smooth_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray
     return cv2.resize(coarse, (size, size), interpolation=cv2.INTER_CUBIC).clip(0.0, 1.0)
 
 
-def organ_texture(seed: int, size: int = 512, hue_shift: float = 0.0, fat: float = 0.25,
-                  vessels: int = 14) -> np.ndarray:
+def organ_texture(seed: int, size: int = 1024, hue_shift: float = 0.0, fat: float = 0.2,
+                  vessels: int = 24) -> np.ndarray:
     """An RGB (``size × size × 3``, uint8) organ-surface texture.
 
     Parameters
@@ -39,7 +39,8 @@ def organ_texture(seed: int, size: int = 512, hue_shift: float = 0.0, fat: float
     if not 0.0 <= fat <= 0.8:
         raise ValueError(f"texture: fat must be in [0, 0.8], got {fat}")
     rng = np.random.default_rng(seed)
-    n = 0.5 * _smooth_noise(rng, size, 6) + 0.3 * _smooth_noise(rng, size, 20) + 0.2 * _smooth_noise(rng, size, 64)
+    n = (0.45 * _smooth_noise(rng, size, 6) + 0.25 * _smooth_noise(rng, size, 20) + 0.18 * _smooth_noise(rng, size, 64)
+         + 0.12 * rng.random((size, size)).astype(np.float32))  # the last: per-texel grain, detail a focus measure sees
     h = float(np.clip(hue_shift, -1.0, 1.0))
     deep = np.array([120.0, 20.0, 25.0]) + h * np.array([20.0, 15.0, 15.0])
     pink = np.array([215.0, 105.0, 110.0]) + h * np.array([20.0, 40.0, 40.0])
@@ -52,7 +53,7 @@ def organ_texture(seed: int, size: int = 512, hue_shift: float = 0.0, fat: float
         img = img * (1 - mask) + fat_col * mask
     canvas = np.zeros((size, size), np.float32)
     for _ in range(vessels):
-        _vessel(rng, canvas, size)
+        _vessel(rng, canvas, size, width=rng.uniform(2.0, 4.5) * size / 512)
     canvas = cv2.GaussianBlur(canvas, (0, 0), 1.0)[..., None].clip(0.0, 1.0)
     vessel_col = np.array([85.0, 10.0, 30.0])
     img = img * (1 - 0.8 * canvas) + vessel_col * 0.8 * canvas
