@@ -21,7 +21,14 @@ console = Console(stderr=True)
 Writes into --out: metrics.json, timeseries.csv (one row per control step), PNG figures
 (pixel distance vs time, tip paths in the image, lens path in 3-D, joints) and
 report.html. --scenario all runs the six scenarios of seed 001 Appendix F (F2, IV-A,
-IV-B, IV-C, IV-D, IV-E) into one sub-folder each.""")
+IV-B, IV-C, IV-D, IV-E) into one sub-folder each.
+
+--vision closes the loop through the rendered endoscope view (MuJoCo): the camera renders
+at --camera-rate while the control loop runs at its step, perception (--perception:
+the shipped detector, or 'mask', a segmentation of the render) runs on every frame with
+--latency, only detected tips reach the controller, and the lens holds still when
+nothing is detected. metrics.json then adds detection_recall, tip_error_median_px and
+perception_latency_ms.""")
 def simulate(
     scenario: str = typer.Option("IV-D", "--scenario", "-s",
                                  help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E, or 'all'."),
@@ -36,6 +43,11 @@ def simulate(
     duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
     dt: Optional[float] = typer.Option(None, help="Override the control step (s); default 0.002."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+    vision: bool = typer.Option(False, "--vision", help="Close the loop through the rendered view and perception."),
+    perception: str = typer.Option("detector", help="With --vision: 'detector' (shipped ONNX model) or 'mask'."),
+    model: Optional[Path] = typer.Option(None, help="With --vision --perception detector: an ONNX model file."),
+    camera_rate: float = typer.Option(30.0, help="With --vision: frames per second of the rendered camera."),
+    latency: float = typer.Option(0.05, help="With --vision: perception latency (s)."),
 ) -> None:
     from scopepilot.sim.loop import ClosedLoopSimulator
     from scopepilot.sim.output import write_run
@@ -51,8 +63,16 @@ def simulate(
         if duration is not None or dt is not None:
             update = {k: v for k, v in (("duration", duration), ("dt", dt)) if v is not None}
             jobs = [(type(sc).model_validate({**sc.model_dump(), **update}), o) for sc, o in jobs]
-        sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
-    except (ScenarioError, ValueError) as err:
+        if vision:
+            from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception
+
+            vcfg = VisionLoopConfig(camera_rate=camera_rate, latency=latency)
+            percept = make_perception(perception, model)
+            sims = [(VisionLoopSimulator(sc, percept, robot=robot, controller=controller, config=vcfg), o)
+                    for sc, o in jobs]
+        else:
+            sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
+    except (ScenarioError, ValueError, RuntimeError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)
 

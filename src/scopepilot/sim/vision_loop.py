@@ -1,0 +1,255 @@
+"""The closed loop through vision: render the endoscope view, perceive the tips, control, move.
+
+Timing::
+
+    camera   frame k is taken at t_k = k / camera_rate from the lens pose and the tips at t_k
+    vision   its tips are known from t_k + latency on (the perception latency)
+    control  every dt, the controller sees the newest frame whose result is available, or
+             nothing yet; when that frame has no detection the lens holds still (zero
+             velocity, roll kept)
+
+so the measurement used at time t comes from the frame taken at t − latency (rounded down
+to the camera's clock). Only detected tips reach the controller (``cam_p`` is ``None``: the
+space-vector law then works from bearings). The tracking metrics use the true tips, as in
+the geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
+true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
+detection to true tip) and ``perception_latency_ms``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
+from scopepilot.render.labels import VISIBLE, tip_labels
+from scopepilot.render.optics import OpticsConfig, apply_optics
+from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception, PerceivedTips
+from scopepilot.render.renderer import EndoscopeRenderer
+from scopepilot.render.scene import EndoscopeScene, SceneConfig
+from scopepilot.robot.rcm import wrap_angle
+from scopepilot.sim.loop import ZOOM_CODES, ClosedLoopSimulator, SimulationResult, _warning_intervals
+from scopepilot.sim.metrics import compute_metrics
+from scopepilot.sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class VisionLoopConfig:
+    """Camera and perception timing of the vision loop (s, Hz, px)."""
+
+    camera_rate: float = 30.0
+    latency: float = 0.05
+    match_px: float = 25.0
+    optics: OpticsConfig = OpticsConfig(specular=False)
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.camera_rate <= 1000.0:
+            raise ValueError(f"vision.camera_rate: must be in [0.5, 1000] Hz, got {self.camera_rate}")
+        if not 0.0 <= self.latency <= 2.0:
+            raise ValueError(f"vision.latency: must be in [0, 2] s, got {self.latency}")
+
+
+def make_perception(kind: str, model_path: str | Path | None = None) -> Perception:
+    """``detector`` (the shipped ONNX pipeline) or ``mask`` (segmentation of the render)."""
+    if kind == "detector":
+        return DetectorPerception(model_path)
+    if kind == "mask":
+        return MaskPerception()
+    raise ValueError(f"vision.perception: unknown perception {kind!r}; choose 'detector' or 'mask'")
+
+
+def match_tips(true_uv: np.ndarray, found_uv: np.ndarray, gate: float) -> list[tuple[int, int, float]]:
+    """Greedy nearest matching of true tips to detections within ``gate`` px: ``(true, found, distance)``."""
+    if len(true_uv) == 0 or len(found_uv) == 0:
+        return []
+    d = np.linalg.norm(true_uv[:, None, :] - found_uv[None, :, :], axis=-1)
+    pairs = []
+    used_t, used_f = set(), set()
+    for flat in np.argsort(d, axis=None):
+        i, j = np.unravel_index(flat, d.shape)
+        if d[i, j] > gate:
+            break
+        if i in used_t or j in used_f:
+            continue
+        used_t.add(i)
+        used_f.add(j)
+        pairs.append((int(i), int(j), float(d[i, j])))
+    return pairs
+
+
+class VisionLoopSimulator(ClosedLoopSimulator):
+    """:class:`ClosedLoopSimulator` whose controller sees only what perception finds in rendered frames.
+
+    Parameters
+    ----------
+    scenario, robot, controller
+        As for :class:`ClosedLoopSimulator`.
+    perception : Perception
+        Frame → detected tips (e.g. :func:`make_perception`).
+    config : VisionLoopConfig, optional
+    scene : SceneConfig, optional
+    frame_hook : callable, optional
+        ``frame_hook(t, frame, image, perceived, labels)`` for every rendered frame (the video writer).
+    """
+
+    def __init__(self, scenario: Scenario, perception: Perception, robot: str | None = None,
+                 controller: str | None = None, config: VisionLoopConfig | None = None,
+                 scene: SceneConfig | None = None, frame_hook: Callable | None = None) -> None:
+        super().__init__(scenario, robot=robot, controller=controller)
+        self.perception = perception
+        self.vision = config or VisionLoopConfig()
+        self.scene = EndoscopeScene(scenario, scene)
+        self.frame_hook = frame_hook
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+        sc = self.scenario
+        vc = self.vision
+        dt = sc.dt
+        n = int(round(sc.duration / dt))
+        times = np.arange(n) * dt
+        tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)
+        m = tips_world.shape[1]
+        cam = self.camera
+        params, law = self.params, self.law
+        psi_ref = sc.psi_ref
+        rcm = self.geometry.p_rcm
+        ts = {key: np.full(shape, np.nan) for key, shape in {
+            "q": (n, 6), "qd": (n, 6), "p_cam": (n, 3), "psi": n, "insertion": n, "tissue_distance": n,
+            "rcm_error": n, "tip_uv": (n, m, 2), "tip_d": (n, m), "tip_depth": (n, m), "cam_R": (n, 3, 3),
+            "roll_error": n, "d_obj": n, "track_uv": (n, 2), "track_d": n, "v_cmd": (n, 3), "v_track_cam": (n, 3),
+            "axial_speed": n, "fraction": n}.items()}
+        ts["t"] = times
+        ts["tip_world"] = tips_world
+        for key in ("unreachable", "speed_limited", "insertion_limited", "held"):
+            ts[key] = np.zeros(n, dtype=bool)
+        ts["zoom"] = np.zeros(n, dtype=int)
+        ts["detections"] = np.zeros(n, dtype=int)
+        causes: list[str | None] = [None] * n
+        memory = ControllerMemory()
+        period = 1.0 / vc.camera_rate
+        pending: list[tuple[float, PerceivedTips]] = []  # (available from, result), in capture order
+        current: PerceivedTips | None = None
+        next_frame = 0.0
+        frames = 0
+        visible_true = 0
+        matched_errors: list[float] = []
+        compute_s: list[float] = []
+        render_s: list[float] = []
+        error = None
+        done = 0
+        every = max(1, n // 100)
+        rng = np.random.default_rng(0)
+        wall0 = time.perf_counter()
+        try:
+            with EndoscopeRenderer(self.scene, cam) as renderer:
+                for k in range(n):
+                    t = times[k]
+                    q, lens = self.arm.measure()
+                    T = lens.base_T_cam
+                    R = T[:3, :3]
+                    if t + 1e-12 >= next_frame:  # the camera takes a frame now
+                        r0 = time.perf_counter()
+                        self.scene.pose(T, tips_world[k], t)
+                        frame = renderer.render()
+                        image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam,
+                                             tissue=frame.instrument < 0)
+                        if image is not frame.bgr:
+                            frame = type(frame)(image, frame.depth, frame.instrument, frame.tip_region, frame.geom)
+                        r1 = time.perf_counter()
+                        perceived = self.perception(frame)
+                        compute_s.append(time.perf_counter() - r1)
+                        render_s.append(r1 - r0)
+                        labels = tip_labels(frame, self.scene, cam, T, tips_world[k])
+                        vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
+                        true_uv = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
+                        visible_true += len(vis)
+                        matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
+                        pending.append((t + vc.latency, perceived))
+                        if self.frame_hook is not None:
+                            self.frame_hook(t, frame, perceived, labels, lens)
+                        frames += 1
+                        next_frame = frames * period
+                    while pending and pending[0][0] <= t + 1e-12:
+                        current = pending.pop(0)[1]
+                    cam_p = (tips_world[k] - T[:3, 3]) @ R
+                    z = cam_p[:, 2]
+                    uv_true = cam.project(cam_p)
+                    r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
+                    scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
+                                       tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
+                    if current is not None and current.count:
+                        obs = TipObservation(uv=current.uv, cam_p=None, confidence=current.confidence)
+                        cmd = law(obs, scope, memory, cam, params)
+                        memory = cmd.memory
+                        plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target,
+                                                psi_rate=cmd.psi_rate)
+                        ts["v_cmd"][k] = cmd.p_cam_dot
+                        ts["v_track_cam"][k] = cmd.v_track_cam
+                        ts["axial_speed"][k] = cmd.axial_speed
+                        ts["track_uv"][k] = cmd.tracking_point_uv
+                        ts["detections"][k] = current.count
+                    else:  # nothing detected (or no frame yet): the camera holds still
+                        plan = self.arm.execute(q, lens, np.zeros(3), dt, psi_rate=0.0)
+                        ts["v_cmd"][k] = 0.0
+                        ts["v_track_cam"][k] = 0.0
+                        ts["axial_speed"][k] = 0.0
+                        ts["held"][k] = True
+                    ts["q"][k] = q
+                    ts["qd"][k] = plan.qd
+                    ts["p_cam"][k] = lens.p_cam
+                    ts["psi"][k] = lens.psi
+                    ts["insertion"][k] = lens.insertion
+                    ts["tissue_distance"][k] = r_tissue
+                    ts["rcm_error"][k] = lens.rcm_error
+                    ts["tip_uv"][k] = uv_true
+                    ts["tip_d"][k] = np.hypot(uv_true[:, 0] - cam.u0, uv_true[:, 1] - cam.v0)
+                    ts["tip_depth"][k] = z
+                    ts["cam_R"][k] = R
+                    ts["roll_error"][k] = wrap_angle(lens.psi - psi_ref)
+                    ts["d_obj"][k] = float(np.mean(z[z > 0])) if np.any(z > 0) else np.nan
+                    ts["fraction"][k] = plan.fraction
+                    ts["unreachable"][k] = plan.unreachable
+                    ts["speed_limited"][k] = plan.speed_limited
+                    ts["insertion_limited"][k] = plan.insertion_limited
+                    ts["zoom"][k] = ZOOM_CODES[memory.zoom]
+                    causes[k] = plan.cause if plan.unreachable else None
+                    done = k + 1
+                    if progress is not None and (done % every == 0 or done == n):
+                        progress(done, n)
+        except Exception as exc:  # keep what was computed; the caller writes it and reports
+            error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
+        wall = time.perf_counter() - wall0
+        if done < n:
+            ts = {key: val[:done] for key, val in ts.items()}
+        ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
+        warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
+        definition = sc.controller_params("aehr").definition
+        metrics = compute_metrics(ts, camera=cam, robot=self.robot, geometry=self.geometry,
+                                  r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt,
+                                  insertion_band=(sc.safety.insertion_min, sc.safety.insertion_max),
+                                  d_foc=definition.d_foc, eta_0=definition.eta_0)
+        metrics.update({
+            "scenario": sc.name, "robot": self.robot.name, "controller": params.kind,
+            "perception": getattr(self.perception, "name", type(self.perception).__name__),
+            "camera_rate_hz": vc.camera_rate,
+            "frames_rendered": frames,
+            "detection_recall": (len(matched_errors) / visible_true) if visible_true else math.nan,
+            "tip_error_median_px": float(np.median(matched_errors)) if matched_errors else math.nan,
+            "perception_latency_ms": 1e3 * vc.latency,
+            "perception_compute_ms_median": 1e3 * float(np.median(compute_s)) if compute_s else math.nan,
+            "render_ms_median": 1e3 * float(np.median(render_s)) if render_s else math.nan,
+            "held_fraction": float(np.mean(ts["held"])) if done else math.nan,
+            "wall_time_s": wall,
+            "realtime_factor": (done * dt / wall) if wall > 0 else math.inf,
+            "status": "ok" if error is None else "failed",
+        })
+        if error is not None:
+            metrics["error"] = error
+        metrics["warnings"] = warnings
+        return SimulationResult(scenario=sc, robot=self.robot, timeseries=ts, metrics=metrics, warnings=warnings,
+                                error=error)

@@ -1,0 +1,67 @@
+"""The closed loop through rendered frames and perception."""
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from render_testkit import ivd
+from scopepilot.cli import app
+from scopepilot.render.perception import PerceivedTips
+from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception, match_tips
+
+
+def _short(sc, duration):
+    return type(sc).model_validate({**sc.model_dump(), "duration": duration})
+
+
+def test_vision_loop_keeps_tips_inside_R():
+    sc = _short(ivd(), 2.0)
+    res = VisionLoopSimulator(sc, make_perception("mask"), config=VisionLoopConfig(camera_rate=30.0)).run()
+    m = res.metrics
+    assert m["status"] == "ok"
+    assert m["inside_R_fraction"] >= 0.95
+    assert m["frames_rendered"] == 60
+    assert 0.6 <= m["detection_recall"] <= 1.0
+    assert m["tip_error_median_px"] < 25.0
+    assert m["perception_latency_ms"] == pytest.approx(50.0)
+    assert m["rcm_error_max_m"] < 1e-9
+
+
+class _Blind:
+    """Sees nothing for the first 0.5 s, then reports one tip far right of the centre."""
+
+    name = "scripted"
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, frame):
+        self.calls += 1
+        if self.calls <= 15:
+            return PerceivedTips(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)))
+        return PerceivedTips(np.array([[600.0, 240.0]]), np.array([0.9]), np.array([[600.0, 240.0, 20, 20]]))
+
+
+def test_lens_holds_still_without_detection_and_latency_delays_the_reaction():
+    sc = _short(ivd(), 1.0)
+    res = VisionLoopSimulator(sc, _Blind(), config=VisionLoopConfig(camera_rate=30.0, latency=0.1)).run()
+    ts = res.timeseries
+    p = ts["p_cam"]
+    first_seen = 15 / 30.0  # frame 15 is the first with a tip
+    react = first_seen + 0.1
+    before = ts["t"] < react - 1e-9
+    assert ts["held"][before].all() and not ts["held"][~before].any()
+    assert np.ptp(p[before], axis=0).max() < 1e-9  # not a micrometre of motion while blind
+    assert np.linalg.norm(p[-1] - p[0]) > 1e-3  # then it moves towards the tip
+
+
+def test_match_tips_is_greedy_and_gated():
+    true = np.array([[100.0, 100.0], [200.0, 200.0]])
+    found = np.array([[203.0, 204.0], [400.0, 400.0], [101.0, 100.0]])
+    assert match_tips(true, found, 10.0) == [(0, 2, 1.0), (1, 0, 5.0)]
+
+
+def test_cli_vision_rejects_unknown_perception(tmp_path):
+    res = CliRunner().invoke(app, ["simulate", "--vision", "--perception", "psychic", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "unknown perception 'psychic'" in res.output
