@@ -113,6 +113,48 @@ class EndoscopeRenderer:
             gl.frustum_top = (cam.v0 + 0.5) * n / cam.fv
             gl.frustum_bottom = -(cam.height - 0.5 - cam.v0) * n / cam.fv
 
+    def _segment_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
+        """One segmentation pass read twice: geom ids from its colours and metric depth from its z-buffer.
+
+        (``mujoco.Renderer`` would render a separate pass for each; this halves the cost.)
+        """
+        r = self._r
+        scn = r.scene
+        flags = scn.flags.copy()
+        H, W = self.camera.height, self.camera.width
+        rgb = np.empty((H, W, 3), np.uint8)
+        zbuf = np.empty((H, W), np.float32)
+        try:
+            scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            r._gl_context.make_current()
+            mujoco.mjr_render(r._rect, scn, r._mjr_context)
+            mujoco.mjr_readPixels(rgb, zbuf, r._rect, r._mjr_context)
+        finally:
+            np.copyto(scn.flags, flags)
+        rgb, zbuf = rgb[::-1], zbuf[::-1]  # OpenGL rows run bottom-up
+        segid = rgb[..., 0].astype(np.int64) + (rgb[..., 1].astype(np.int64) << 8) + (rgb[..., 2].astype(np.int64) << 16)
+        lut = np.full(scn.ngeom + 2, -1, np.int32)  # seg id 0 is the background
+        for g in scn.geoms[:scn.ngeom]:
+            if g.segid != -1 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lut[g.segid + 1] = g.objid
+        geom = lut[np.clip(segid, 0, len(lut) - 1)]
+        return geom, self._metric_depth(zbuf)
+
+    def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
+        """Optical-axis depth (m) from the z-buffer, as ``mujoco.Renderer`` converts it for this MuJoCo."""
+        m = self.scene.model
+        near = np.float32(m.vis.map.znear * m.stat.extent)
+        far = np.float32(m.vis.map.zfar * m.stat.extent)
+        d = zbuf.astype(np.float64)
+        if hasattr(mujoco.mjtDepthMap, "mjDEPTH_ZEROFAR"):  # reversed z (MuJoCo ≥ 3.3): far → 0, near → 1
+            c = -(far + near) / (far - near)
+            dd = -(np.float32(2) * far * near) / (far - near)
+            c = np.float32(-0.5) * c - np.float32(0.5)
+            dd = np.float32(-0.5) * dd
+            return (dd / (d + c)).astype(np.float32)
+        return (near / (1.0 - d * (1.0 - near / far))).astype(np.float32)  # classic z in [0, 1]
+
     def render(self, color: bool = True) -> RenderedFrame:
         """Render the scene as posed by :meth:`EndoscopeScene.pose`: colour (unless ``color=False``), depth, segmentation."""
         r = self._r
@@ -123,13 +165,8 @@ class EndoscopeRenderer:
             bgr = np.ascontiguousarray(rgb[..., ::-1])
         else:
             bgr = np.zeros((self.camera.height, self.camera.width, 3), np.uint8)
-        r.enable_depth_rendering()
-        depth = r.render()
-        r.disable_depth_rendering()
-        r.enable_segmentation_rendering()
-        seg = r.render()
-        r.disable_segmentation_rendering()
-        geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
+        geom_seg, depth = self._segment_and_depth()
+        geom = geom_seg
         hit = geom >= 0
         instrument = np.full(geom.shape, -1, np.int16)
         instrument[hit] = self.scene.geom_instrument[geom[hit]]
