@@ -50,3 +50,9 @@ def test_cli_rejects_an_unknown_scenario(tmp_path):
     res = CliRunner().invoke(app, ["dataset", "render", "--scenario", "IV-Z", "--frames", "1", "--out", str(tmp_path)])
     assert res.exit_code == 2
     assert "unknown built-in scenario 'IV-Z'" in res.output
+
+
+def test_eval_refuses_a_folder_that_is_not_a_rendered_dataset(tmp_path):
+    res = CliRunner().invoke(app, ["dataset", "eval", "--data", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "no meta/*.json" in res.output

@@ -59,3 +59,26 @@ def render(
                   f"{t['visible']}, hidden {t['hidden']}, outside {t['outside']}")
     print(f"data: {out / 'data.yaml'}")
     print(f"preview: {out / 'preview.png'}")
+
+
+@dataset_app.command("eval", help="""Tip localization of a detector on a rendered data set.
+
+Runs detector → Algorithm B on every frame of --split and matches each visible true tip
+(meta/*.json) to the nearest barycenter within --match-px: prints the median and 90th
+percentile distance (px) and the recall. Box mAP comes from `scopepilot detect-eval`.""")
+def evaluate(
+    data: Path = typer.Option(..., "--data", "-d", help="Folder written by `scopepilot dataset render`."),
+    model: Optional[Path] = typer.Option(None, help="ONNX detector; default: the shipped model."),
+    split: str = typer.Option("val", help="train or val."),
+    match_px: float = typer.Option(25.0, min=1.0, help="Largest distance (px) that counts as finding a tip."),
+) -> None:
+    import json
+
+    from scopepilot.render.evaluate import evaluate_tips
+
+    try:
+        result = evaluate_tips(data, model, split=split, match_px=match_px)
+    except (FileNotFoundError, ValueError, RuntimeError) as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(code=2)
+    print(json.dumps(result, indent=2))
