@@ -49,10 +49,10 @@ def test_same_seed_same_dataset_and_labels_match_meta(tmp_path):
 def test_cli_rejects_an_unknown_scenario(tmp_path):
     res = CliRunner().invoke(app, ["dataset", "render", "--scenario", "IV-Z", "--frames", "1", "--out", str(tmp_path)])
     assert res.exit_code == 2
-    assert "unknown built-in scenario 'IV-Z'" in res.output
+    assert "unknown built-in scenario 'IV-Z'" in " ".join(res.output.split())
 
 
 def test_eval_refuses_a_folder_that_is_not_a_rendered_dataset(tmp_path):
     res = CliRunner().invoke(app, ["dataset", "eval", "--data", str(tmp_path)])
     assert res.exit_code == 2
-    assert "no meta/*.json" in res.output
+    assert "no meta/*.json" in " ".join(res.output.split())  # rich wraps long lines

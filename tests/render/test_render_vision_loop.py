@@ -64,4 +64,4 @@ def test_match_tips_is_greedy_and_gated():
 def test_cli_vision_rejects_unknown_perception(tmp_path):
     res = CliRunner().invoke(app, ["simulate", "--vision", "--perception", "psychic", "--out", str(tmp_path)])
     assert res.exit_code == 2
-    assert "unknown perception 'psychic'" in res.output
+    assert "unknown perception 'psychic'" in " ".join(res.output.split())
