@@ -48,6 +48,8 @@ def simulate(
     model: Optional[Path] = typer.Option(None, help="With --vision --perception detector: an ONNX model file."),
     camera_rate: float = typer.Option(30.0, help="With --vision: frames per second of the rendered camera."),
     latency: float = typer.Option(0.05, help="With --vision: perception latency (s)."),
+    video: bool = typer.Option(True, "--video/--no-video",
+                               help="With --vision: write endoscope.mp4, the annotated endoscope view."),
 ) -> None:
     from scopepilot.sim.loop import ClosedLoopSimulator
     from scopepilot.sim.output import write_run
@@ -70,6 +72,9 @@ def simulate(
             percept = make_perception(perception, model)
             sims = [(VisionLoopSimulator(sc, percept, robot=robot, controller=controller, config=vcfg), o)
                     for sc, o in jobs]
+            if video:
+                for sim, o in sims:
+                    sim.frame_hook = _video_hook(sim, o / "endoscope.mp4", camera_rate)
         else:
             sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
     except (ScenarioError, ValueError, RuntimeError) as err:
@@ -78,6 +83,7 @@ def simulate(
 
     summary = []
     failed = False
+    writers = [sim.frame_hook for sim, _ in sims if getattr(sim, "frame_hook", None) is not None]
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
         for sim, folder in sims:
@@ -92,6 +98,9 @@ def simulate(
                                        f"(partial results in {folder})")
             summary.append((result.metrics, paths["report"]))
 
+    for hook in writers:
+        hook.writer.close()
+        print(f"video: {hook.writer.path}")
     table = Table(title="scopepilot simulate")
     for col in ("scenario", "controller", "robot", "pixel error mean (px)", "inside R", "in view", "RCM error max (m)",
                 "unreachable", "real-time ×"):
@@ -105,3 +114,21 @@ def simulate(
         print(f"report: {report}")
     if failed:
         raise typer.Exit(code=1)
+
+
+def _video_hook(sim, path: Path, fps: float):
+    """A frame hook that writes the annotated endoscope view of a vision run to ``path``."""
+    import numpy as np
+
+    from scopepilot.render.annotate import VideoWriter, annotate
+
+    prof = sim.params.tracking.profile
+    writer = VideoWriter(path, fps)
+
+    def hook(t, frame, perceived, labels, v_track_cam, held):
+        true_uv = np.array([lab.uv for lab in labels], float).reshape(-1, 2)
+        writer.write(annotate(frame.bgr, sim.camera, prof.r_px, prof.R_px, perceived.boxes, perceived.uv, true_uv,
+                              v_track_cam, t, held))
+
+    hook.writer = writer
+    return hook

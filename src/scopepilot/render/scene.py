@@ -245,7 +245,7 @@ class EndoscopeScene:
     <hfield name="tissue" nrow="65" ncol="65" size="{ext / 2:.6g} {ext / 2:.6g} {max(cfg.relief, 1e-5):.6g} 0.005"/>
     <texture name="organ" type="{tex_type}" builtin="flat" width="{s}" height="{s}" rgb1="0.8 0.3 0.3"/>
     <material name="organ" texture="organ" specular="{cfg.tissue_specular:.3g}" shininess="0.6" reflectance="0"/>
-    <material name="metal" rgba="0.72 0.74 0.78 1" specular="0.9" shininess="0.8"/>
+    <material name="metal" rgba="0.58 0.6 0.63 1" specular="0.9" shininess="0.8"/>
     <material name="collar" rgba="0.25 0.25 0.28 1" specular="0.5" shininess="0.5"/>
     <material name="ring" rgba="0.08 0.08 0.1 1" specular="0.2" shininess="0.3"/>
   </asset>

@@ -94,7 +94,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
     config : VisionLoopConfig, optional
     scene : SceneConfig, optional
     frame_hook : callable, optional
-        ``frame_hook(t, frame, image, perceived, labels)`` for every rendered frame (the video writer).
+        ``frame_hook(t, frame, perceived, labels, v_track_cam, held)`` for every rendered frame
+        (e.g. the annotated video); ``v_track_cam`` and ``held`` describe the last command.
     """
 
     def __init__(self, scenario: Scenario, perception: Perception, robot: str | None = None,
@@ -171,7 +172,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
                         pending.append((t + vc.latency, perceived))
                         if self.frame_hook is not None:
-                            self.frame_hook(t, frame, perceived, labels, lens)
+                            last = max(k - 1, 0)
+                            self.frame_hook(t, frame, perceived, labels, ts["v_track_cam"][last], bool(ts["held"][last]))
                         frames += 1
                         next_frame = frames * period
                     while pending and pending[0][0] <= t + 1e-12:
