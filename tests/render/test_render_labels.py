@@ -82,3 +82,16 @@ def test_tip_outside_the_image(rig):
     f, labels = _render(rig, far_tips(sc))
     assert [lab.visibility for lab in labels] == [OUTSIDE] * 3
     assert all(lab.box is None for lab in labels)
+
+
+def test_centroid_lies_inside_the_box_behind_the_apex(rig):
+    sc, scene, r, cam, T = rig
+    tips = far_tips(sc)
+    tips[0] = tips_at(sc, 0.0)[0]
+    f, labels = _render(rig, tips)
+    lab = labels[0]
+    u, v, w, h = lab.box
+    cu, cv = lab.centroid
+    assert abs(cu - u) <= w / 2 and abs(cv - v) <= h / 2
+    # the apex is at the end of the region: several px from its centroid
+    assert 3.0 < np.hypot(cu - lab.uv[0], cv - lab.uv[1]) < max(w, h)

@@ -65,3 +65,19 @@ def test_cli_vision_rejects_unknown_perception(tmp_path):
     res = CliRunner().invoke(app, ["simulate", "--vision", "--perception", "psychic", "--out", str(tmp_path)])
     assert res.exit_code == 2
     assert "unknown perception 'psychic'" in " ".join(res.output.split())
+
+
+def test_vision_loop_brings_tips_that_start_outside_R_back_inside():
+    """Instruments shifted 30 mm along base y start beyond R, in the image (a still camera would leave them there)."""
+    raw = ivd().model_dump()
+    raw["duration"] = 2.5
+    for inst in raw["instruments"]:
+        inst["trajectory"]["y"]["offset"] += 0.03
+    sc = type(ivd()).model_validate(raw)
+    res = VisionLoopSimulator(sc, make_perception("mask")).run()
+    ts, R = res.timeseries, res.metrics["R_px"]
+    assert np.nanmin(ts["tip_d"][0]) > R  # every tip starts outside R
+    late = ts["t"] >= 1.0
+    inside = np.all(ts["tip_d"][late] <= R, axis=1)
+    assert inside.mean() >= 0.95
+    assert res.metrics["inside_R_fraction"] > 0.5

@@ -159,7 +159,9 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
                     "tips": [{"name": lab.name, "class": lab.class_name, "uv_px": [round(c, 4) for c in lab.uv],
                               "depth_m": round(lab.depth, 6), "visibility": lab.visibility,
                               "box_px": None if lab.box is None else [round(float(c), 3) for c in lab.box],
-                              "pixels": lab.pixels} for lab in labels]}
+                              "pixels": lab.pixels,
+                              "centroid_px": None if lab.centroid is None else [round(c, 3) for c in lab.centroid]}
+                             for lab in labels]}
             (out / "meta" / f"{name}.json").write_text(json.dumps(meta, indent=1))
             counts[split] += 1
             for lab in labels:

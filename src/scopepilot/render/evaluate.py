@@ -3,7 +3,8 @@
 For every frame of a split, the perception pipeline (detector → Algorithm B) runs on the
 image; each *visible* true tip (``meta/*.json``, visibility 2, with a box) is matched to
 the nearest barycenter within ``match_px``. Reports the median and 90th-percentile
-distance (px) and the share of visible tips found (recall).
+distance (px) and the share of visible tips found (recall); the same against the
+centroid of the visible tip region (what a barycenter estimates, ``centroid_error_*``).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def evaluate_tips(dataset: str | Path, model_path: str | Path | None = None, spl
         raise FileNotFoundError(f"{root}: no meta/*.json; give a folder written by `scopepilot dataset render`")
     pipe = TipPipeline(load_detector(model_path))
     errors: list[float] = []
+    centroid_errors: list[float] = []
     visible = 0
     frames = 0
     for path in metas:
@@ -49,6 +51,9 @@ def evaluate_tips(dataset: str | Path, model_path: str | Path | None = None, spl
         true = true.reshape(-1, 2)
         visible += len(true)
         errors += [e for _, _, e in match_tips(true, found, match_px)]
+        cen = np.array([t["centroid_px"] for t in meta["tips"] if t["visibility"] == 2 and t.get("centroid_px")],
+                       float).reshape(-1, 2)
+        centroid_errors += [e for _, _, e in match_tips(cen, found, match_px)]
         frames += 1
     if frames == 0:
         raise FileNotFoundError(f"{root}: split {split!r} has no frames")
@@ -56,4 +61,6 @@ def evaluate_tips(dataset: str | Path, model_path: str | Path | None = None, spl
     return {"frames": frames, "visible_tips": visible, "matched": len(errors),
             "recall": len(errors) / visible if visible else float("nan"),
             "tip_error_median_px": float(np.median(e)) if len(e) else float("nan"),
-            "tip_error_p90_px": float(np.percentile(e, 90)) if len(e) else float("nan")}
+            "tip_error_p90_px": float(np.percentile(e, 90)) if len(e) else float("nan"),
+            "centroid_matched": len(centroid_errors),
+            "centroid_error_median_px": float(np.median(centroid_errors)) if centroid_errors else float("nan")}

@@ -11,6 +11,9 @@ Visibility follows the COCO/YOLO-pose convention:
   jaws or collar (an open jaw seen edge-on covers the point between the jaws, yet the tip
   is in plain view), or lies behind the tip (as between open jaws).
 
+``centroid`` is the centroid of those pixels: the quantity Algorithm B's barycenter
+estimates when it segments the metal in the box (the keypoint is the jaws' apex instead).
+
 The tip box is the bounding box of the instrument's visible tip-region pixels (jaws and
 collar, from the segmentation), or ``None`` when fewer than ``min_pixels`` are visible; a
 data set keeps an object only when it has a box.
@@ -41,6 +44,7 @@ class TipLabel:
     visibility: int
     box: tuple[float, float, float, float] | None  # (u_centre, v_centre, w, h) px
     pixels: int  # visible tip-region pixels
+    centroid: tuple[float, float] | None = None  # centroid of the visible tip-region pixels (px)
 
     @property
     def class_name(self) -> str:
@@ -81,11 +85,14 @@ def tip_labels(frame: RenderedFrame, scene: EndoscopeScene, camera: PinholeCamer
         mask = (frame.instrument == i) & frame.tip_region
         n = int(mask.sum())
         box = None
+        centroid = None
         if n >= min_pixels:
             rows = np.flatnonzero(mask.any(axis=1))
             cols = np.flatnonzero(mask.any(axis=0))
             x0, x1 = cols[0] - 0.5, cols[-1] + 0.5  # pixel edges: pixel k spans [k − ½, k + ½]
             y0, y1 = rows[0] - 0.5, rows[-1] + 0.5
             box = (0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0)
-        out.append(TipLabel(i, ins.name, ins.class_id, (u, v), z, vis, box, n))
+            r_idx, c_idx = np.nonzero(mask)
+            centroid = (float(c_idx.mean()), float(r_idx.mean()))
+        out.append(TipLabel(i, ins.name, ins.class_id, (u, v), z, vis, box, n, centroid))
     return out
