@@ -21,7 +21,14 @@ console = Console(stderr=True)
 Writes into --out: metrics.json, timeseries.csv (one row per control step), PNG figures
 (pixel distance vs time, tip paths in the image, lens path in 3-D, joints) and
 report.html. --scenario all runs the six scenarios of seed 001 Appendix F (F2, IV-A,
-IV-B, IV-C, IV-D, IV-E) into one sub-folder each.""")
+IV-B, IV-C, IV-D, IV-E) into one sub-folder each.
+
+--vision closes the loop through the rendered endoscope view (MuJoCo): the camera renders
+at --camera-rate while the control loop runs at its step, perception (--perception:
+the shipped detector, or 'mask', a segmentation of the render) runs on every frame with
+--latency, only detected tips reach the controller, and the lens holds still when
+nothing is detected. metrics.json then adds detection_recall, tip_error_median_px and
+perception_latency_ms.""")
 def simulate(
     scenario: str = typer.Option("IV-D", "--scenario", "-s",
                                  help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E, or 'all'."),
@@ -36,6 +43,13 @@ def simulate(
     duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
     dt: Optional[float] = typer.Option(None, help="Override the control step (s); default 0.002."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+    vision: bool = typer.Option(False, "--vision", help="Close the loop through the rendered view and perception."),
+    perception: str = typer.Option("detector", help="With --vision: 'detector' (shipped ONNX model) or 'mask'."),
+    model: Optional[Path] = typer.Option(None, help="With --vision --perception detector: an ONNX model file."),
+    camera_rate: float = typer.Option(30.0, help="With --vision: frames per second of the rendered camera."),
+    latency: float = typer.Option(0.05, help="With --vision: perception latency (s)."),
+    video: bool = typer.Option(True, "--video/--no-video",
+                               help="With --vision: write endoscope.mp4, the annotated endoscope view."),
 ) -> None:
     from scopepilot.sim.loop import ClosedLoopSimulator
     from scopepilot.sim.output import write_run
@@ -51,13 +65,25 @@ def simulate(
         if duration is not None or dt is not None:
             update = {k: v for k, v in (("duration", duration), ("dt", dt)) if v is not None}
             jobs = [(type(sc).model_validate({**sc.model_dump(), **update}), o) for sc, o in jobs]
-        sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
-    except (ScenarioError, ValueError) as err:
+        if vision:
+            from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception
+
+            vcfg = VisionLoopConfig(camera_rate=camera_rate, latency=latency)
+            percept = make_perception(perception, model)
+            sims = [(VisionLoopSimulator(sc, percept, robot=robot, controller=controller, config=vcfg), o)
+                    for sc, o in jobs]
+            if video:
+                for sim, o in sims:
+                    sim.frame_hook = _video_hook(sim, o / "endoscope.mp4", camera_rate)
+        else:
+            sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
+    except (ScenarioError, ValueError, RuntimeError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)
 
     summary = []
     failed = False
+    writers = [sim.frame_hook for sim, _ in sims if getattr(sim, "frame_hook", None) is not None]
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
         for sim, folder in sims:
@@ -72,6 +98,9 @@ def simulate(
                                        f"(partial results in {folder})")
             summary.append((result.metrics, paths["report"]))
 
+    for hook in writers:
+        hook.writer.close()
+        print(f"video: {hook.writer.path}")
     table = Table(title="scopepilot simulate")
     for col in ("scenario", "controller", "robot", "error mean px", "inside R", "in view", "RCM max m",
                 "unreachable", "× real time"):
@@ -85,3 +114,21 @@ def simulate(
         print(f"report: {report}")
     if failed:
         raise typer.Exit(code=1)
+
+
+def _video_hook(sim, path: Path, fps: float):
+    """A frame hook that writes the annotated endoscope view of a vision run to ``path``."""
+    import numpy as np
+
+    from scopepilot.render.annotate import VideoWriter, annotate
+
+    prof = sim.params.tracking.profile
+    writer = VideoWriter(path, fps)
+
+    def hook(t, frame, perceived, labels, v_track_cam, held):
+        true_uv = np.array([lab.uv for lab in labels], float).reshape(-1, 2)
+        writer.write(annotate(frame.bgr, sim.camera, prof.r_px, prof.R_px, perceived.boxes, perceived.uv, true_uv,
+                              v_track_cam, t, held))
+
+    hook.writer = writer
+    return hook
