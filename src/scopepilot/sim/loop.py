@@ -81,6 +81,59 @@ def _warning_intervals(times: np.ndarray, flags: np.ndarray, causes: list[str | 
     return out
 
 
+def new_timeseries(times: np.ndarray, tips_world: np.ndarray) -> dict[str, np.ndarray]:
+    """Empty time series of a run: one row per control step (NaN until recorded)."""
+    n, m = len(times), tips_world.shape[1]
+    ts = {key: np.full(shape, np.nan) for key, shape in {
+        "q": (n, 6), "qd": (n, 6), "p_cam": (n, 3), "psi": n, "insertion": n, "tissue_distance": n,
+        "rcm_error": n, "tip_uv": (n, m, 2), "tip_d": (n, m), "tip_depth": (n, m), "cam_R": (n, 3, 3),
+        "roll_error": n, "d_obj": n, "track_uv": (n, 2), "track_d": n, "v_cmd": (n, 3), "v_track_cam": (n, 3),
+        "axial_speed": n, "fraction": n}.items()}
+    ts["t"] = times
+    ts["tip_world"] = tips_world
+    for key in ("unreachable", "speed_limited", "insertion_limited"):
+        ts[key] = np.zeros(n, dtype=bool)
+    ts["zoom"] = np.zeros(n, dtype=int)
+    return ts
+
+
+def record_step(ts: dict[str, np.ndarray], causes: list, k: int, q: np.ndarray, lens, plan, r_tissue: float,
+                uv: np.ndarray, z: np.ndarray, camera, psi_ref: float, cmd=None, memory=None) -> None:
+    """Write one control step: the measured arm and lens, the true tips, the command and the plan.
+
+    ``cmd`` is None when the camera held still (no detection): the commanded velocity is then zero.
+    """
+    R = lens.base_T_cam[:3, :3]
+    ts["q"][k] = q
+    ts["qd"][k] = plan.qd
+    ts["p_cam"][k] = lens.p_cam
+    ts["psi"][k] = lens.psi
+    ts["insertion"][k] = lens.insertion
+    ts["tissue_distance"][k] = r_tissue
+    ts["rcm_error"][k] = lens.rcm_error
+    ts["tip_uv"][k] = uv
+    ts["tip_d"][k] = np.hypot(uv[:, 0] - camera.u0, uv[:, 1] - camera.v0)
+    ts["tip_depth"][k] = z
+    ts["cam_R"][k] = R
+    ts["roll_error"][k] = wrap_angle(lens.psi - psi_ref)
+    if cmd is not None:
+        ts["track_uv"][k] = cmd.tracking_point_uv
+        ts["v_cmd"][k] = cmd.p_cam_dot
+        ts["v_track_cam"][k] = cmd.v_track_cam
+        ts["axial_speed"][k] = cmd.axial_speed
+    else:
+        ts["v_cmd"][k] = 0.0
+        ts["v_track_cam"][k] = 0.0
+        ts["axial_speed"][k] = 0.0
+    ts["fraction"][k] = plan.fraction
+    ts["unreachable"][k] = plan.unreachable
+    ts["speed_limited"][k] = plan.speed_limited
+    ts["insertion_limited"][k] = plan.insertion_limited
+    if memory is not None:
+        ts["zoom"][k] = ZOOM_CODES[memory.zoom]
+    causes[k] = plan.cause if plan.unreachable else None
+
+
 class ClosedLoopSimulator:
     """Runs a :class:`Scenario` closed loop on a simulated arm.
 
@@ -126,33 +179,7 @@ class ClosedLoopSimulator:
         psi_ref = sc.psi_ref
         rcm = self.geometry.p_rcm
 
-        ts = {
-            "t": times,
-            "q": np.full((n, 6), np.nan),
-            "qd": np.full((n, 6), np.nan),
-            "p_cam": np.full((n, 3), np.nan),
-            "psi": np.full(n, np.nan),
-            "insertion": np.full(n, np.nan),
-            "tissue_distance": np.full(n, np.nan),
-            "rcm_error": np.full(n, np.nan),
-            "tip_uv": np.full((n, m, 2), np.nan),
-            "tip_d": np.full((n, m), np.nan),
-            "tip_depth": np.full((n, m), np.nan),
-            "tip_world": tips_world,
-            "cam_R": np.full((n, 3, 3), np.nan),
-            "roll_error": np.full(n, np.nan),
-            "d_obj": np.full(n, np.nan),
-            "track_uv": np.full((n, 2), np.nan),
-            "track_d": np.full(n, np.nan),
-            "v_cmd": np.full((n, 3), np.nan),
-            "v_track_cam": np.full((n, 3), np.nan),
-            "axial_speed": np.full(n, np.nan),
-            "fraction": np.full(n, np.nan),
-            "unreachable": np.zeros(n, dtype=bool),
-            "speed_limited": np.zeros(n, dtype=bool),
-            "insertion_limited": np.zeros(n, dtype=bool),
-            "zoom": np.zeros(n, dtype=int),
-        }
+        ts = new_timeseries(times, tips_world)
         causes: list[str | None] = [None] * n
         memory = ControllerMemory()
         error = None
@@ -177,30 +204,9 @@ class ClosedLoopSimulator:
                 memory = cmd.memory
                 plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
 
-                ts["q"][k] = q
-                ts["qd"][k] = plan.qd
-                ts["p_cam"][k] = lens.p_cam
-                ts["psi"][k] = lens.psi
-                ts["insertion"][k] = lens.insertion
-                ts["tissue_distance"][k] = r_tissue
-                ts["rcm_error"][k] = lens.rcm_error
-                ts["tip_uv"][k] = uv
-                ts["tip_d"][k] = np.hypot(uv[:, 0] - cam.u0, uv[:, 1] - cam.v0)
-                ts["tip_depth"][k] = z
-                ts["cam_R"][k] = R
-                ts["roll_error"][k] = wrap_angle(lens.psi - psi_ref)
+                record_step(ts, causes, k, q, lens, plan, r_tissue, uv, z, cam, psi_ref, cmd, memory)
                 if obs.count:
                     ts["d_obj"][k] = tracking_weights(obs.priority, obs.confidence, obs.count, weighting) @ z[seen]
-                ts["track_uv"][k] = cmd.tracking_point_uv
-                ts["v_cmd"][k] = cmd.p_cam_dot
-                ts["v_track_cam"][k] = cmd.v_track_cam
-                ts["axial_speed"][k] = cmd.axial_speed
-                ts["fraction"][k] = plan.fraction
-                ts["unreachable"][k] = plan.unreachable
-                ts["speed_limited"][k] = plan.speed_limited
-                ts["insertion_limited"][k] = plan.insertion_limited
-                ts["zoom"][k] = ZOOM_CODES[memory.zoom]
-                causes[k] = plan.cause if plan.unreachable else None
                 done = k + 1
                 if progress is not None and (done % every == 0 or done == n):
                     progress(done, n)
@@ -208,7 +214,16 @@ class ClosedLoopSimulator:
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
         wall = time.perf_counter() - wall0
 
-        if done < n:
+        return self._result(ts, causes, done, wall, error)
+
+    def _result(self, ts: dict[str, np.ndarray], causes: list, done: int, wall: float, error: str | None,
+                extra_metrics: dict | None = None) -> SimulationResult:
+        """Trim the time series to the steps done, compute the metrics, and package the run."""
+        sc = self.scenario
+        dt = sc.dt
+        cam = self.camera
+        params = self.params
+        if done < len(ts["t"]):
             ts = {key: val[:done] for key, val in ts.items()}
         ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
         warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
@@ -217,10 +232,9 @@ class ClosedLoopSimulator:
                                   r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt,
                                   insertion_band=(sc.safety.insertion_min, sc.safety.insertion_max),
                                   d_foc=definition.d_foc, eta_0=definition.eta_0)
+        metrics.update({"scenario": sc.name, "robot": self.robot.name, "controller": params.kind})
+        metrics.update(extra_metrics or {})
         metrics.update({
-            "scenario": sc.name,
-            "robot": self.robot.name,
-            "controller": params.kind,
             "wall_time_s": wall,
             "realtime_factor": (done * dt / wall) if wall > 0 else math.inf,
             "status": "ok" if error is None else "failed",

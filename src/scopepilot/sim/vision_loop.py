@@ -32,9 +32,7 @@ from scopepilot.render.optics import OpticsConfig, apply_optics
 from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception, PerceivedTips
 from scopepilot.render.renderer import EndoscopeRenderer
 from scopepilot.render.scene import EndoscopeScene, SceneConfig
-from scopepilot.robot.rcm import wrap_angle
-from scopepilot.sim.loop import ZOOM_CODES, ClosedLoopSimulator, SimulationResult, _warning_intervals
-from scopepilot.sim.metrics import compute_metrics
+from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult, new_timeseries, record_step
 from scopepilot.sim.scenario import Scenario
 
 
@@ -114,21 +112,12 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         n = int(round(sc.duration / dt))
         times = np.arange(n) * dt
         tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)
-        m = tips_world.shape[1]
         cam = self.camera
         params, law = self.params, self.law
         psi_ref = sc.psi_ref
         rcm = self.geometry.p_rcm
-        ts = {key: np.full(shape, np.nan) for key, shape in {
-            "q": (n, 6), "qd": (n, 6), "p_cam": (n, 3), "psi": n, "insertion": n, "tissue_distance": n,
-            "rcm_error": n, "tip_uv": (n, m, 2), "tip_d": (n, m), "tip_depth": (n, m), "cam_R": (n, 3, 3),
-            "roll_error": n, "d_obj": n, "track_uv": (n, 2), "track_d": n, "v_cmd": (n, 3), "v_track_cam": (n, 3),
-            "axial_speed": n, "fraction": n}.items()}
-        ts["t"] = times
-        ts["tip_world"] = tips_world
-        for key in ("unreachable", "speed_limited", "insertion_limited", "held"):
-            ts[key] = np.zeros(n, dtype=bool)
-        ts["zoom"] = np.zeros(n, dtype=int)
+        ts = new_timeseries(times, tips_world)
+        ts["held"] = np.zeros(n, dtype=bool)
         ts["detections"] = np.zeros(n, dtype=int)
         causes: list[str | None] = [None] * n
         memory = ControllerMemory()
@@ -190,53 +179,20 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         memory = cmd.memory
                         plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target,
                                                 psi_rate=cmd.psi_rate)
-                        ts["v_cmd"][k] = cmd.p_cam_dot
-                        ts["v_track_cam"][k] = cmd.v_track_cam
-                        ts["axial_speed"][k] = cmd.axial_speed
-                        ts["track_uv"][k] = cmd.tracking_point_uv
                         ts["detections"][k] = current.count
                     else:  # nothing detected (or no frame yet): the camera holds still
+                        cmd = None
                         plan = self.arm.execute(q, lens, np.zeros(3), dt, psi_rate=0.0)
-                        ts["v_cmd"][k] = 0.0
-                        ts["v_track_cam"][k] = 0.0
-                        ts["axial_speed"][k] = 0.0
                         ts["held"][k] = True
-                    ts["q"][k] = q
-                    ts["qd"][k] = plan.qd
-                    ts["p_cam"][k] = lens.p_cam
-                    ts["psi"][k] = lens.psi
-                    ts["insertion"][k] = lens.insertion
-                    ts["tissue_distance"][k] = r_tissue
-                    ts["rcm_error"][k] = lens.rcm_error
-                    ts["tip_uv"][k] = uv_true
-                    ts["tip_d"][k] = np.hypot(uv_true[:, 0] - cam.u0, uv_true[:, 1] - cam.v0)
-                    ts["tip_depth"][k] = z
-                    ts["cam_R"][k] = R
-                    ts["roll_error"][k] = wrap_angle(lens.psi - psi_ref)
+                    record_step(ts, causes, k, q, lens, plan, r_tissue, uv_true, z, cam, psi_ref, cmd, memory)
                     ts["d_obj"][k] = float(np.mean(z[z > 0])) if np.any(z > 0) else np.nan
-                    ts["fraction"][k] = plan.fraction
-                    ts["unreachable"][k] = plan.unreachable
-                    ts["speed_limited"][k] = plan.speed_limited
-                    ts["insertion_limited"][k] = plan.insertion_limited
-                    ts["zoom"][k] = ZOOM_CODES[memory.zoom]
-                    causes[k] = plan.cause if plan.unreachable else None
                     done = k + 1
                     if progress is not None and (done % every == 0 or done == n):
                         progress(done, n)
         except Exception as exc:  # keep what was computed; the caller writes it and reports
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
         wall = time.perf_counter() - wall0
-        if done < n:
-            ts = {key: val[:done] for key, val in ts.items()}
-        ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
-        warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
-        definition = sc.controller_params("aehr").definition
-        metrics = compute_metrics(ts, camera=cam, robot=self.robot, geometry=self.geometry,
-                                  r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt,
-                                  insertion_band=(sc.safety.insertion_min, sc.safety.insertion_max),
-                                  d_foc=definition.d_foc, eta_0=definition.eta_0)
-        metrics.update({
-            "scenario": sc.name, "robot": self.robot.name, "controller": params.kind,
+        return self._result(ts, causes, done, wall, error, extra_metrics={
             "perception": getattr(self.perception, "name", type(self.perception).__name__),
             "camera_rate_hz": vc.camera_rate,
             "frames_rendered": frames,
@@ -245,13 +201,5 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             "perception_latency_ms": 1e3 * vc.latency,
             "perception_compute_ms_median": 1e3 * float(np.median(compute_s)) if compute_s else math.nan,
             "render_ms_median": 1e3 * float(np.median(render_s)) if render_s else math.nan,
-            "held_fraction": float(np.mean(ts["held"])) if done else math.nan,
-            "wall_time_s": wall,
-            "realtime_factor": (done * dt / wall) if wall > 0 else math.inf,
-            "status": "ok" if error is None else "failed",
+            "held_fraction": float(np.mean(ts["held"][:done])) if done else math.nan,
         })
-        if error is not None:
-            metrics["error"] = error
-        metrics["warnings"] = warnings
-        return SimulationResult(scenario=sc, robot=self.robot, timeseries=ts, metrics=metrics, warnings=warnings,
-                                error=error)
