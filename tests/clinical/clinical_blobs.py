@@ -6,25 +6,15 @@ centroid), not a mock: it finds the discs in the decoded (lossy MJPG) frames.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from scopepilot.vision.detection import Detection
+
 WIDTH, HEIGHT = 160, 120
 RADIUS = 6
-
-
-@dataclass
-class Detection:
-    u: float
-    v: float
-    w: float
-    h: float
-    confidence: float
-    class_id: int
-    class_name: str
 
 
 class BlobDetector:
