@@ -83,10 +83,12 @@ class PinholeCamera:
         """
         p = np.asarray(cam_p, dtype=float)
         z = p[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(z > 0, self.fu * p[..., 0] / z + self.u0, np.nan)
-            v = np.where(z > 0, self.fv * p[..., 1] / z + self.v0, np.nan)
-        return np.stack([u, v], axis=-1)
+        front = z > 0
+        uv = np.full(p.shape[:-1] + (2,), np.nan)
+        # Index only the points in front: no division by zero, and no errstate context (slow at 500 Hz).
+        uv[front, 0] = self.fu * p[front, 0] / z[front] + self.u0
+        uv[front, 1] = self.fv * p[front, 1] / z[front] + self.v0
+        return uv
 
     def backproject(self, uv: np.ndarray, depth: np.ndarray | float) -> np.ndarray:
         """Camera-frame point (m) seen at pixel ``uv`` at optical-axis depth ``depth`` (m)."""

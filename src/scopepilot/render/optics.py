@@ -67,7 +67,7 @@ def specular_highlights(bgr: np.ndarray, depth: np.ndarray, camera: PinholeCamer
     finite = np.isfinite(depth)
     z = np.where(finite, depth, 0.0).astype(np.float64)
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    P = np.stack([(u - camera.u0) / camera.fu * z, (v - camera.v0) / camera.fv * z, z], axis=-1)
+    P = camera.backproject(np.stack([u, v], axis=-1), z)
     du = np.gradient(P, axis=1)
     dv = np.gradient(P, axis=0)
     n = np.cross(du, dv)

@@ -170,7 +170,6 @@ class ClosedLoopSimulator:
         n = int(round(sc.duration / dt))
         times = np.arange(n) * dt
         tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)  # (n, N, 3)
-        m = tips_world.shape[1]
         priority = np.array([inst.priority for inst in sc.instruments])
         cam = self.camera
         params = self.params
@@ -192,10 +191,8 @@ class ClosedLoopSimulator:
                 R = lens.base_T_cam[:3, :3]
                 cam_p = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R
                 z = cam_p[:, 2]
-                seen = z > 1e-6
-                uv = np.full((m, 2), np.nan)
-                uv[seen, 0] = cam.fu * cam_p[seen, 0] / z[seen] + cam.u0
-                uv[seen, 1] = cam.fv * cam_p[seen, 1] / z[seen] + cam.v0
+                uv = cam.project(cam_p)  # NaN for tips behind the lens: the scope cannot see them
+                seen = z > 0
                 obs = TipObservation(uv=uv[seen], cam_p=cam_p[seen], priority=priority[seen])
                 r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
                 scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
