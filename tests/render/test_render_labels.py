@@ -26,10 +26,12 @@ def _render(rig, tips, jaws=None):
 
 
 @pytest.mark.parametrize("t", [0.0, 0.9, 1.7])
-def test_keypoint_is_the_rendered_tip_end(rig, t):
-    """One instrument alone, jaws closed: the keypoint touches its jaws and nothing of it lies beyond."""
+def test_keypoint_is_the_centre_of_the_rendered_jaws(rig, t):
+    """One instrument alone, jaws closed: the keypoint lies on its jaws, which reach half a jaw
+    length beyond it (to the apex) and half a jaw length back (to the hinge)."""
     sc, scene, r, cam, T = rig
     tips = far_tips(sc)
+    half = 0.5 * scene.config.jaw_length
     for i in range(len(sc.instruments)):
         tips_i = tips.copy()
         tips_i[i] = tips_at(sc, t)[i]
@@ -40,12 +42,22 @@ def test_keypoint_is_the_rendered_tip_end(rig, t):
         pix = np.column_stack([cols, rows]).astype(float)
         kp = np.array(lab.uv)
         assert np.min(np.linalg.norm(pix - kp, axis=1)) < 1.5
-        # direction in the image from the tip back along the shaft
-        cam_p = (np.array([tips_i[i], scene.instruments[i].base_p_trocar]) - T[:3, 3]) @ T[:3, :3]
-        uv = cam.project(cam_p)
-        back = (uv[1] - uv[0]) / np.linalg.norm(uv[1] - uv[0])
-        ahead = (pix - kp) @ back
-        assert np.mean(ahead < -3.0) < 0.01, "instrument pixels lie beyond the keypoint"
+        axis = scene.instruments[i].base_p_trocar - tips_i[i]
+        axis /= np.linalg.norm(axis)
+        ends = np.array([tips_i[i] - half * axis, tips_i[i], tips_i[i] + half * axis])  # apex, tip, hinge
+        cam_ends = (ends - T[:3, 3]) @ T[:3, :3]
+        apex, _, hinge = cam.project(cam_ends)
+        back = (hinge - apex) / np.linalg.norm(hinge - apex)
+        along = (pix - apex) @ back  # jaw pixels from the apex (0) back to the hinge
+        length = float((hinge - apex) @ back)
+        # the jaws' cross-section (1.9 mm from the axis at most) spreads pixels past both ends
+        margin = 2.0 + cam.fu * 0.0019 / float(cam_ends[:, 2].min())
+        assert np.mean(along < -margin) < 0.01, "jaw pixels lie beyond the apex"
+        assert np.mean(along > length + margin) < 0.01, "jaw pixels lie behind the hinge"
+        # seen from the lens, the wider collar hides the jaws' root: they show from the apex past the centre
+        assert np.min(along) < 3.0 and np.max(along) > 0.6 * length, "the jaws do not reach from the apex past the tip"
+        kp_along = float((kp - apex) @ back)
+        assert 0.25 * length < kp_along < 0.75 * length
         u, v, w, h = lab.box
         assert u - w / 2 - 1 <= kp[0] <= u + w / 2 + 1 and v - h / 2 - 1 <= kp[1] <= v + h / 2 + 1
 
@@ -54,7 +66,7 @@ def test_tip_under_the_tissue_is_hidden(rig):
     sc, *_ = rig
     tips = far_tips(sc)
     tips[0] = tips_at(sc, 0.0)[0]
-    tips[0, 2] = -0.27  # 20 mm under the tissue plane z = −0.25 m: jaws and collar are under it too
+    tips[0, 2] = -0.27  # 20 mm under the tissue plane z = −0.25 m: the jaws are under it too
     f, labels = _render(rig, tips)
     assert labels[0].visibility == HIDDEN
     assert labels[1].visibility == OUTSIDE and labels[2].visibility == OUTSIDE
@@ -84,14 +96,17 @@ def test_tip_outside_the_image(rig):
     assert all(lab.box is None for lab in labels)
 
 
-def test_centroid_lies_inside_the_box_behind_the_apex(rig):
+def test_centroid_is_the_mean_of_the_visible_jaw_pixels_near_the_keypoint(rig):
     sc, scene, r, cam, T = rig
     tips = far_tips(sc)
     tips[0] = tips_at(sc, 0.0)[0]
     f, labels = _render(rig, tips)
     lab = labels[0]
+    rows, cols = np.nonzero((f.instrument == 0) & f.tip_region)
+    assert lab.pixels == len(rows)
+    assert lab.centroid == pytest.approx((cols.mean(), rows.mean()))
     u, v, w, h = lab.box
     cu, cv = lab.centroid
     assert abs(cu - u) <= w / 2 and abs(cv - v) <= h / 2
-    # the apex is at the end of the region: several px from its centroid
-    assert 3.0 < np.hypot(cu - lab.uv[0], cv - lab.uv[1]) < max(w, h)
+    # the 2-D centroid is not the image of the 3-D centre (perspective), but near it
+    assert np.hypot(cu - lab.uv[0], cv - lab.uv[1]) < 0.25 * max(w, h)

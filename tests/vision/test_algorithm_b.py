@@ -50,6 +50,19 @@ def test_barycenter_is_centroid_of_kept_region_in_full_image_pixels():
     assert e.area_px == pytest.approx(200)
 
 
+def test_min_rgb_channel_keeps_grey_metal_and_drops_yellow_fat():
+    # red tissue, a yellow fat patch as bright as metal in luma, a grey jaw: BGR
+    img = np.full((80, 80, 3), (60, 60, 180), np.uint8)
+    img[10:40, 50:75] = (60, 200, 220)  # fat: luma ≈ 190 > tr_min, smallest channel 60
+    img[45:60, 20:40] = (200, 200, 200)  # metal, centroid (29.5, 52)
+    det = Detection(40, 40, 80, 80, 0.9, 0, "grasper")
+    luma = locate_tip(img, det, AlgorithmBConfig(k_size=1))
+    assert luma.u > 40  # the fat pulled the barycenter towards it
+    for cfg in (AlgorithmBConfig(k_size=1, channel="min_rgb"), AlgorithmBConfig.rendered()):
+        e = locate_tip(img, det, cfg)
+        assert (e.u, e.v) == (pytest.approx(29.5, abs=0.5), pytest.approx(52.0, abs=0.5))
+
+
 def test_threshold_is_inclusive():
     img = np.full((60, 60, 3), 10, np.uint8)
     img[20:40, 20:40] = 125

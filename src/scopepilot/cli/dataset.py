@@ -22,14 +22,19 @@ app.add_typer(dataset_app, name="dataset")
 Each frame places the laparoscope at a random pose under the scenario's RCM (near the
 instruments), moves the instruments along their trajectories (plus jitter) and renders
 colour, depth and segmentation. Labels come from the segmentation and depth: a tip box
-(jaws and collar) per visible instrument in labels/ (detection format, what `scopepilot
+(the jaws) per visible instrument in labels/ (detection format, what `scopepilot
 train` reads) and the tip keypoint with its visibility in keypoints/ (YOLO-pose format:
 0 outside the image, 1 hidden by tissue or an instrument, 2 visible). --randomize varies
 textures, lights, colours and the optical effects (defocus, glints, smoke, noise, motion
 blur) for training. The same --seed gives the same data set. Writes data.yaml, a
-train/val split, meta/*.json (every tip) and preview.png (a mosaic of the first frames).""")
+train/val split, meta/*.json (every tip) and preview.png (a mosaic of the first frames).
+
+Give --scenario several times to mix scenarios in one data set: each renders --frames
+frames, named after it (IV-D_00000.jpg ...), the k-th with seed --seed + k, and gets its own
+dataset-NAME.json and preview-NAME.png.""")
 def render(
-    scenario: str = typer.Option("IV-D", "--scenario", "-s", help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E."),
+    scenario: list[str] = typer.Option(["IV-D"], "--scenario", "-s",
+                                       help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E (repeat to mix)."),
     scenario_file: Optional[Path] = typer.Option(None, "--scenario-file", "-f", help="Your own scenario YAML."),
     frames: int = typer.Option(200, "--frames", "-n", min=1, help="Number of frames."),
     out: Path = typer.Option(Path("runs/dataset"), "--out", "-o", help="Output folder."),
@@ -44,40 +49,58 @@ def render(
     from scopepilot.sim.scenario import ScenarioError, builtin_scenario, load_scenario
 
     try:
-        sc = load_scenario(scenario_file) if scenario_file is not None else builtin_scenario(scenario)
-        cfg = DatasetConfig(frames=frames, seed=seed, val_fraction=val_fraction, randomize=randomize,
-                            scene=SceneConfig(texture_seed=texture_seed))
+        scenarios = [load_scenario(scenario_file)] if scenario_file is not None else [builtin_scenario(n) for n in scenario]
+        cfgs = [DatasetConfig(frames=frames, seed=seed + k, val_fraction=val_fraction, randomize=randomize,
+                              scene=SceneConfig(texture_seed=texture_seed + k)) for k in range(len(scenarios))]
     except (ScenarioError, ValueError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
-        task = progress.add_task(f"rendering {sc.name}", total=frames)
-        summary = render_dataset(sc, out, cfg, progress=lambda done, total: progress.update(task, completed=done))
-    f, t = summary["frames"], summary["tips"]
-    console.print(f"{f['train']} train + {f['val']} val frames, {summary['boxes']} tip boxes; tips visible "
-                  f"{t['visible']}, hidden {t['hidden']}, outside {t['outside']}")
+    mixed = len(scenarios) > 1
+    for sc, cfg in zip(scenarios, cfgs):
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
+            task = progress.add_task(f"rendering {sc.name}", total=frames)
+            summary = render_dataset(sc, out, cfg, progress=lambda done, total: progress.update(task, completed=done),
+                                     prefix=f"{sc.name}_" if mixed else "")
+        f, t = summary["frames"], summary["tips"]
+        console.print(f"{sc.name}: {f['train']} train + {f['val']} val frames, {summary['boxes']} tip boxes; tips "
+                      f"visible {t['visible']}, hidden {t['hidden']}, outside {t['outside']}")
     print(f"data: {out / 'data.yaml'}")
-    print(f"preview: {out / 'preview.png'}")
+    print(f"preview: {out / ('preview-' + scenarios[0].name + '.png' if mixed else 'preview.png')}")
 
 
 @dataset_app.command("eval", help="""Tip localization of a detector on a rendered data set.
 
 Runs detector → Algorithm B on every frame of --split and matches each visible true tip
 (meta/*.json) to the nearest barycenter within --match-px: prints the median and 90th
-percentile distance (px) and the recall. Box mAP comes from `scopepilot detect-eval`.""")
+percentile distance (px) and the recall, against two truths: barycenter_* against the
+centroid of the tip's rendered jaws (what Algorithm B estimates) and tip_* against the
+keypoint (the projected 3-D centre of the jaws; about 12 px from that centroid in
+perspective, even for a perfect segmentation). Algorithm B runs with --threshold on the
+--channel image (default: Otsu on the darkest colour channel, the setting for rendered
+views). Box mAP comes from `scopepilot detect-eval`.""")
 def evaluate(
     data: Path = typer.Option(..., "--data", "-d", help="Folder written by `scopepilot dataset render`."),
     model: Optional[Path] = typer.Option(None, help="ONNX detector; default: the shipped model."),
     split: str = typer.Option("val", help="train or val."),
     match_px: float = typer.Option(25.0, min=1.0, help="Largest distance (px) that counts as finding a tip."),
+    threshold: str = typer.Option("otsu", help="Algorithm B threshold: otsu, or fixed (the seed's 125–255)."),
+    channel: str = typer.Option("min_rgb", help="Algorithm B gray image: min_rgb, or luma (the seed)."),
 ) -> None:
     import json
 
+    from pydantic import ValidationError
+
     from scopepilot.render.evaluate import evaluate_tips
+    from scopepilot.vision.algorithm_b import AlgorithmBConfig
 
     try:
-        result = evaluate_tips(data, model, split=split, match_px=match_px)
+        alg_b = AlgorithmBConfig(threshold=threshold, channel=channel)
+    except ValidationError as err:
+        console.print(f"[red]error:[/red] --threshold/--channel: {err.errors()[0]['msg']}")
+        raise typer.Exit(code=2)
+    try:
+        result = evaluate_tips(data, model, split=split, match_px=match_px, algorithm_b=alg_b)
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)

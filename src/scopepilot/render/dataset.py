@@ -65,11 +65,12 @@ def sample_view(scenario: Scenario, cfg: DatasetConfig, rng: np.random.Generator
     tips = tips + rng.uniform(-cfg.tip_jitter, cfg.tip_jitter, tips.shape)
     tissue = scenario.tissue
     rcm = np.asarray(scenario.rcm, float)
-    for i in range(len(tips)):  # keep every tip above the tissue, 3 mm at least
+    clearance = 0.003 + 0.5 * cfg.scene.jaw_length  # the jaws' apex 3 mm above the tissue at least
+    for i in range(len(tips)):
         down = -np.asarray(getattr(tissue, "normal", (0.0, 0.0, 1.0)))
         depth_below = tissue.distance_along(tips[i] - 0.2 * down, down) - 0.2
-        if depth_below < 0.003:
-            tips[i] = tips[i] + (depth_below - 0.003) * down
+        if depth_below < clearance:
+            tips[i] = tips[i] + (depth_below - clearance) * down
     axis = tips.mean(axis=0) - rcm
     axis /= np.linalg.norm(axis)
     tilt = math.radians(cfg.tilt_deg) * math.sqrt(rng.random())
@@ -116,8 +117,12 @@ def yolo_rows(labels: list[TipLabel], width: int, height: int) -> tuple[list[str
 
 
 def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> dict:
+                   progress: Callable[[int, int], None] | None = None, prefix: str = "") -> dict:
     """Render ``cfg.frames`` labelled frames of ``scenario`` into ``out`` (see the module docstring).
+
+    ``prefix`` starts every file name (``{prefix}00000.jpg``), so that several scenarios can
+    share one data set; the summary and preview are then ``dataset-{prefix}.json`` and
+    ``preview-{prefix}.png``, and ``data.yaml`` covers every part in the folder.
 
     Returns the summary also written to ``dataset.json``. A run that stops half-way keeps
     the frames already written (each frame is complete on disk before the next starts).
@@ -149,7 +154,7 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
             d_typ = float(np.median([lab.depth for lab in labels]))
             optics = _random_optics(rng, max(d_typ, 0.02)) if cfg.randomize else OpticsConfig(specular=False)
             image = apply_optics(frame.bgr, frame.depth, optics, rng, camera=cam, tissue=frame.instrument < 0)
-            name = f"{k:05d}"
+            name = f"{prefix}{k:05d}"
             cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
             det, pose = yolo_rows(labels, cam.width, cam.height)
             (out / "labels" / split / f"{name}.txt").write_text("".join(r + "\n" for r in det))
@@ -176,12 +181,13 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
     (out / "data-pose.yaml").write_text(
         f"# pose labels live in keypoints/: copy or link them to labels/ to train a pose model\n"
         f"path: {out.resolve()}\ntrain: images/train\nval: images/val\nkpt_shape: [1, 3]\nnames:\n{names}")
+    part = f"-{prefix.rstrip('_-')}" if prefix else ""
     if previews:
-        cv2.imwrite(str(out / "preview.png"), mosaic(previews))
+        cv2.imwrite(str(out / f"preview{part}.png"), mosaic(previews))
     summary = {"scenario": scenario.name, "config": cfg.model_dump(), "frames": counts,
                "tips": {"outside": vis_counts[0], "hidden": vis_counts[1], "visible": vis_counts[2]},
                "boxes": boxes, "classes": list(CLASS_NAMES)}
-    (out / "dataset.json").write_text(json.dumps(summary, indent=1))
+    (out / f"dataset{part}.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 

@@ -1,22 +1,24 @@
 """Ground-truth tip labels of a rendered frame: keypoint, visibility and tip box.
 
-Visibility follows the COCO/YOLO-pose convention:
+The tip is the centre of the instrument's jaws (see :mod:`scopepilot.render.scene`), and
+the tip region is the jaws. Visibility follows the COCO/YOLO-pose convention:
 
 - ``0`` — the tip is outside the image (or behind the lens);
 - ``1`` — inside the image but hidden, by tissue or by another instrument (or its own shaft):
   at every pixel within ``radius_px`` of the projected tip the rendered surface lies more
   than ``depth_tol`` in front of the tip (depth map) and is not this instrument's own jaws
-  or collar (segmentation);
+  (segmentation);
 - ``2`` — visible: at some pixel of that neighbourhood the surface seen is the tip's own
-  jaws or collar (an open jaw seen edge-on covers the point between the jaws, yet the tip
-  is in plain view), or lies behind the tip (as between open jaws).
+  jaws (an open jaw seen edge-on covers the point between the jaws, yet the tip is in plain
+  view), or lies behind the tip (as between open jaws).
 
-``centroid`` is the centroid of those pixels: the quantity Algorithm B's barycenter
-estimates when it segments the metal in the box (the keypoint is the jaws' apex instead).
+``centroid`` is the centroid of the visible jaw pixels: what Algorithm B's barycenter
+estimates when it segments the metal in the box. It differs from the keypoint (the
+projected 3-D tip) when part of the jaws is hidden or out of the image.
 
-The tip box is the bounding box of the instrument's visible tip-region pixels (jaws and
-collar, from the segmentation), or ``None`` when fewer than ``min_pixels`` are visible; a
-data set keeps an object only when it has a box.
+The tip box is the bounding box of the instrument's visible jaw pixels (from the
+segmentation), or ``None`` when fewer than ``min_pixels`` are visible; a data set keeps an
+object only when it has a box.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ class TipLabel:
     visibility: int
     box: tuple[float, float, float, float] | None  # (u_centre, v_centre, w, h) px
     pixels: int  # visible tip-region pixels
-    centroid: tuple[float, float] | None = None  # centroid of the visible tip-region pixels (px)
+    centroid: tuple[float, float] | None = None  # centroid of the visible jaw pixels (px)
 
     @property
     def class_name(self) -> str:

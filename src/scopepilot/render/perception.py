@@ -5,11 +5,12 @@ Both turn one :class:`~scopepilot.render.renderer.RenderedFrame` into :class:`Pe
 
 - :class:`DetectorPerception` runs ``scopepilot.vision``'s detector + Algorithm B + fusion
   on the colour image alone — the real system.
-- :class:`MaskPerception` segments the rendered tip regions (jaws and collar) and puts each
-  tip at the far end of its region from the instrument's shaft. It reads the renderer's
-  segmentation image instead of a trained network, so it is a perception of the rendered
-  picture (blobs too small, or cut by occlusion, are missed or misplaced), not a copy of
-  the true tip positions. It lets the closed loop be tested without a trained model.
+- :class:`MaskPerception` segments the rendered tip regions (the jaws) and puts each tip at
+  the centroid of its region, as Algorithm B's barycenter does on the colour image. It
+  reads the renderer's segmentation image instead of a trained network, so it is a
+  perception of the rendered picture (regions too small are missed; jaws cut by occlusion
+  or by the image border pull the centroid), not a copy of the true tip positions. It lets
+  the closed loop be tested without a trained model.
 """
 
 from __future__ import annotations
@@ -50,45 +51,27 @@ class MaskPerception:
     Parameters
     ----------
     min_pixels : int
-        Smallest tip region (px) that counts as a detection.
-    end_fraction : float
-        Share of the region's pixels, farthest from the shaft, averaged into the tip.
+        Smallest visible tip region (px) that counts as a detection.
     """
 
     name = "mask"
 
-    def __init__(self, min_pixels: int = 40, end_fraction: float = 0.05) -> None:
-        if min_pixels < 1 or not 0.0 < end_fraction <= 1.0:
-            raise ValueError("mask perception: min_pixels ≥ 1 and 0 < end_fraction ≤ 1")
+    def __init__(self, min_pixels: int = 40) -> None:
+        if min_pixels < 1:
+            raise ValueError(f"mask perception: min_pixels must be ≥ 1, got {min_pixels}")
         self.min_pixels = min_pixels
-        self.end_fraction = end_fraction
 
     def __call__(self, frame: RenderedFrame) -> PerceivedTips:
         uvs, confs, boxes = [], [], []
         inst = frame.instrument
         for i in np.unique(inst[inst >= 0]):
-            region = ((inst == i) & frame.tip_region).astype(np.uint8)
-            n, lab, stats, _ = cv2.connectedComponentsWithStats(region, connectivity=8)
-            if n < 2:
+            rows, cols = np.nonzero((inst == i) & frame.tip_region)
+            if len(rows) < self.min_pixels:
                 continue
-            big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-            if stats[big, cv2.CC_STAT_AREA] < self.min_pixels:
-                continue
-            rows, cols = np.nonzero(lab == big)
-            pts = np.column_stack([cols, rows]).astype(float)
-            shaft = np.column_stack(np.nonzero((inst == i) & ~frame.tip_region)[::-1]).astype(float)
-            centre = pts.mean(axis=0)
-            if len(shaft):
-                near = shaft[np.argsort(np.linalg.norm(shaft - centre, axis=1))[:200]]
-                anchor = near.mean(axis=0)
-            else:
-                anchor = centre
-            dist = np.linalg.norm(pts - anchor, axis=1)
-            k = max(1, int(self.end_fraction * len(pts)))
-            uvs.append(pts[np.argsort(dist)[-k:]].mean(axis=0))
-            confs.append(min(1.0, len(pts) / 400.0))
-            x, y, w, h = stats[big, :4]
-            boxes.append((x + w / 2 - 0.5, y + h / 2 - 0.5, w, h))
+            uvs.append((cols.mean(), rows.mean()))
+            confs.append(min(1.0, len(rows) / 400.0))
+            x0, x1, y0, y1 = cols.min(), cols.max(), rows.min(), rows.max()
+            boxes.append((0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0 + 1, y1 - y0 + 1))
         return PerceivedTips(np.array(uvs, float).reshape(-1, 2), np.array(confs, float), np.array(boxes, float).reshape(-1, 4))
 
 
@@ -99,6 +82,9 @@ class DetectorPerception:
     ----------
     model_path : path, optional
         An ONNX detector; ``scopepilot.vision``'s shipped model when omitted.
+    algorithm_b : AlgorithmBConfig, optional
+        Default :meth:`~scopepilot.vision.algorithm_b.AlgorithmBConfig.rendered` (Otsu on
+        the darkest colour channel), the setting measured on the rendered view.
 
     Raises
     ------
@@ -108,13 +94,14 @@ class DetectorPerception:
 
     name = "detector"
 
-    def __init__(self, model_path=None) -> None:
+    def __init__(self, model_path=None, algorithm_b=None) -> None:
         try:
-            from scopepilot.vision import TipPipeline, load_detector
+            from scopepilot.vision import AlgorithmBConfig, PerceptionConfig, TipPipeline, load_detector
         except ImportError as err:  # the perception package arrives with its own merge
             raise RuntimeError("vision perception: scopepilot.vision has no detector pipeline in this checkout "
                                f"({err}); use perception='mask' or merge the perception branch") from None
-        self.pipeline = TipPipeline(load_detector(model_path))
+        self.pipeline = TipPipeline(load_detector(model_path),
+                                    PerceptionConfig(algorithm_b=algorithm_b or AlgorithmBConfig.rendered()))
 
     def __call__(self, frame: RenderedFrame) -> PerceivedTips:
         res = self.pipeline.process(frame.bgr)

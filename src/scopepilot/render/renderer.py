@@ -48,7 +48,7 @@ class RenderedFrame:
     instrument : (H, W) int16
         Instrument index per pixel, −1 for tissue or background.
     tip_region : (H, W) bool
-        True on the jaws and collar (the tip region) of any instrument.
+        True on the jaws (the tip region) of any instrument.
     geom : (H, W) int32
         MuJoCo geom id per pixel (−1: background).
     """

@@ -12,9 +12,15 @@ scenario trajectory; the shaft lies on the line trocar → tip. **Default trocar
 seeds give none): on the abdominal wall at the height of the scope's RCM, ``trocar_radius``
 (130 mm) from it horizontally, fanned over ``trocar_fan_deg`` (140°) about the horizontal
 direction from the RCM to the instruments' mean tip. Each instrument's body frame has its
-origin at the tip and ``+z`` pointing back along the shaft to the trocar. The tip (the
-labelled keypoint) is the point where the closed jaws meet; the jaws hinge ``jaw_length``
-behind it and open and close periodically.
+origin at the tip and ``+z`` pointing back along the shaft to the trocar.
+
+**The tip is the centre of the jaws**, half a ``jaw_length`` behind their apex: the jaws
+hinge ``jaw_length / 2`` behind it, reach ``jaw_length / 2`` ahead of it, and open and close
+periodically. The jaws are the *tip region* (what the detector boxes), and the tip is the
+point whose image Algorithm B's barycenter (DESIGN §4, Eq. 12–13) measures; with the apex
+as the tip instead, the barycenter sits 10 px behind it by construction (measured with
+true boxes on scenario IV-C), an offset no detector can remove. The scenario trajectory,
+the keypoint of a data set and the ground truth of the vision loop are all this point.
 
 The scope body carries the endoscope camera and a spotlight (the scope's light, falling
 off with distance as ``1 / (a0 + a1·d + a2·d²)``). Its pose is set every frame from the
@@ -58,7 +64,7 @@ class SceneConfig(BaseModel):
     trocar_fan_deg: float = Field(140.0, ge=0.0, le=360.0)
     classes: list[str] | None = Field(None, description="class per instrument; default alternates grasper/scissors")
     shaft_radius: float = Field(0.0025, gt=0.0)
-    jaw_length: float = Field(0.010, gt=0.0)
+    jaw_length: float = Field(0.015, gt=0.0, description="jaw length (m); 15 mm, as a 5 mm grasper")
     jaw_open_deg: float = Field(20.0, ge=0.0, le=60.0, description="largest half-opening of the jaws")
     jaw_period: float = Field(2.0, gt=0.0, description="open-close period (s)")
     light_cutoff_deg: float = Field(55.0, gt=0.0, le=90.0)
@@ -77,7 +83,7 @@ class InstrumentGeometry:
     name: str
     class_id: int
     base_p_trocar: np.ndarray
-    tip_geoms: tuple[int, ...]  # jaws and collar: the tip region a detector should box
+    tip_geoms: tuple[int, ...]  # the jaws: the tip region a detector should box
     all_geoms: tuple[int, ...]
 
 
@@ -163,7 +169,7 @@ class EndoscopeScene:
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
                 if name.startswith(f"inst{i}_"):
                     all_geoms.append(g)
-                    if not name.endswith("_shaft"):
+                    if "_jaw" in name:
                         tip_geoms.append(g)
             self.instruments.append(InstrumentGeometry(i, inst.name, CLASS_NAMES.index(classes[i]), trocars[i],
                                                        tuple(tip_geoms), tuple(all_geoms)))
@@ -209,22 +215,23 @@ class EndoscopeScene:
         for i, c in enumerate(classes):
             r = cfg.shaft_radius
             jl = cfg.jaw_length
+            h = 0.5 * jl  # the hinge: the tip (body origin) is the centre of the jaws
             if c == "grasper":  # blunt parallel jaws and a dark ring
                 jaw = f'type="box" size="{0.45 * r:.6g} {0.35 * r:.6g} {0.5 * jl:.6g}" pos="0 0 {-0.5 * jl:.6g}"'
-                ring = f'<geom name="inst{i}_ring" type="cylinder" size="{1.05 * r:.6g} 0.0015" pos="0 0 {jl + 0.006:.6g}" material="ring"/>'
+                ring = f'<geom name="inst{i}_ring" type="cylinder" size="{1.05 * r:.6g} 0.0015" pos="0 0 {h + 0.006:.6g}" material="ring"/>'
             else:  # long pointed blades
                 jaw = f'type="capsule" fromto="0 0 0 0 0 {-jl:.6g}" size="{0.3 * r:.6g}"'
                 ring = ""
             inst_xml.append(f"""
     <body name="inst{i}" mocap="true">
-      <geom name="inst{i}_shaft" type="cylinder" fromto="0 0 {jl + 0.004:.6g} 0 0 0.45" size="{r:.6g}" material="metal"/>
-      <geom name="inst{i}_collar" type="cylinder" fromto="0 0 {jl:.6g} 0 0 {jl + 0.004:.6g}" size="{1.15 * r:.6g}" material="collar"/>
+      <geom name="inst{i}_shaft" type="cylinder" fromto="0 0 {h + 0.004:.6g} 0 0 0.45" size="{r:.6g}" material="metal"/>
+      <geom name="inst{i}_collar" type="cylinder" fromto="0 0 {h:.6g} 0 0 {h + 0.004:.6g}" size="{1.15 * r:.6g}" material="collar"/>
       {ring}
-      <body name="inst{i}_jawA" pos="0 {0.4 * r:.6g} {jl:.6g}">
+      <body name="inst{i}_jawA" pos="0 {0.4 * r:.6g} {h:.6g}">
         <joint name="inst{i}_jawA" type="hinge" axis="1 0 0" range="-1.2 1.2"/>
         <geom name="inst{i}_jawA" {jaw} material="metal"/>
       </body>
-      <body name="inst{i}_jawB" pos="0 {-0.4 * r:.6g} {jl:.6g}">
+      <body name="inst{i}_jawB" pos="0 {-0.4 * r:.6g} {h:.6g}">
         <joint name="inst{i}_jawB" type="hinge" axis="1 0 0" range="-1.2 1.2"/>
         <geom name="inst{i}_jawB" {jaw} material="metal"/>
       </body>

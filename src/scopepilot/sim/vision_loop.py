@@ -13,7 +13,9 @@ to the camera's clock). Only detected tips reach the controller (``cam_p`` is ``
 space-vector law then works from bearings). The tracking metrics use the true tips, as in
 the geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
 true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
-detection to true tip) and ``perception_latency_ms``.
+detection to true tip), ``barycenter_error_median_px`` (to the centroid of the tip's
+rendered jaws, what Algorithm B estimates; see :mod:`scopepilot.render.evaluate`) and
+``perception_latency_ms``.
 """
 
 from __future__ import annotations
@@ -128,6 +130,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         frames = 0
         visible_true = 0
         matched_errors: list[float] = []
+        centroid_errors: list[float] = []
         compute_s: list[float] = []
         render_s: list[float] = []
         error = None
@@ -159,6 +162,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         true_uv = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
                         visible_true += len(vis)
                         matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
+                        centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
+                        centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
                         pending.append((t + vc.latency, perceived))
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
@@ -198,6 +203,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             "frames_rendered": frames,
             "detection_recall": (len(matched_errors) / visible_true) if visible_true else math.nan,
             "tip_error_median_px": float(np.median(matched_errors)) if matched_errors else math.nan,
+            "barycenter_error_median_px": float(np.median(centroid_errors)) if centroid_errors else math.nan,
             "perception_latency_ms": 1e3 * vc.latency,
             "perception_compute_ms_median": 1e3 * float(np.median(compute_s)) if compute_s else math.nan,
             "render_ms_median": 1e3 * float(np.median(render_s)) if render_s else math.nan,

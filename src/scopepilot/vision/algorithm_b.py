@@ -3,7 +3,10 @@
 DESIGN.md §4. For each detected tip region ``(u_b, v_b, w_b, h_b)``:
 
 1. crop the box out of the image, clipped to the image;
-2. convert to gray;
+2. convert to gray (the luma, as the seed), or take the smallest of the three colour
+   channels (``channel="min_rgb"``, an extension): metal is grey, tissue and fat are
+   saturated, so the darkest channel keeps the instrument bright and turns yellow fat —
+   as bright as metal in luma — dark;
 3. median filter of size ``k_size`` (odd);
 4. binary image by the inclusive range ``[tr_min, tr_max]`` (``cv2.inRange``), or by an
    automatic Otsu threshold (an extension: fixed thresholds break when the light
@@ -47,6 +50,9 @@ class AlgorithmBConfig(BaseModel):
     polarity : {"bright", "dark"}
         Whether the instrument is brighter (metal on tissue) or darker than the
         background; used by ``otsu`` only.
+    channel : {"luma", "min_rgb"}
+        The gray image: ``luma`` (``cv2.COLOR_BGR2GRAY``, the seed) or the per-pixel
+        minimum of B, G and R (achromatic brightness; see the module docstring).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -58,6 +64,16 @@ class AlgorithmBConfig(BaseModel):
     ra_max: float = Field(0.95, gt=0.0, le=10.0)
     threshold: Literal["fixed", "otsu"] = "fixed"
     polarity: Literal["bright", "dark"] = "bright"
+    channel: Literal["luma", "min_rgb"] = "luma"
+
+    @classmethod
+    def rendered(cls) -> "AlgorithmBConfig":
+        """The setting for the rendered endoscope view: Otsu per ROI on the ``min_rgb`` channel.
+
+        On scenario IV-C's held-out renders with the true jaw boxes, the median distance to
+        the centroid of the rendered jaws is 2.7 px, against 4.0 px with the seed's setting.
+        """
+        return cls(threshold="otsu", channel="min_rgb")
 
     @field_validator("k_size")
     @classmethod
@@ -141,7 +157,8 @@ def locate_tip(image_bgr: np.ndarray, det: Detection, cfg: AlgorithmBConfig | No
     fallback = TipEstimate(det, det.u, det.v, True, 0.0)
     if x1 - x0 < 1 or y1 - y0 < 1:  # box entirely outside the image
         return fallback
-    gray = cv2.cvtColor(image_bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    crop = image_bgr[y0:y1, x0:x1]
+    gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY) if cfg.channel == "luma" else crop.min(axis=2)
     mask = binarize(gray, cfg)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     box_area = det.w * det.h
