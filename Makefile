@@ -2,9 +2,10 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-# Stamps are rebuilt whenever pyproject.toml changes. The demo needs only the package; the
-# tests also need the test extra (roboticstoolbox, ray, ultralytics + torch: a large install).
-CORE   := $(VENV)/.installed-core
+# Stamps are rebuilt whenever pyproject.toml changes. The demo needs the package and the render
+# extra (MuJoCo); the tests also need the test extra (roboticstoolbox, ray, ultralytics + torch:
+# a large install).
+CORE   := $(VENV)/.installed-render
 STAMP  := $(VENV)/.installed-test
 
 .PHONY: install demo test bench clean
@@ -14,7 +15,7 @@ $(VENV)/bin/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(CORE): pyproject.toml | $(VENV)/bin/python
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q -e '.[render]'
 	touch $@
 
 $(STAMP): pyproject.toml | $(VENV)/bin/python
@@ -23,9 +24,10 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 
 install: $(STAMP)
 
-## demo: run the default closed-loop simulation (scenario IV-D, simulated UR3) and print the report path
+## demo: scenario IV-D on the simulated UR3, on geometric truth and through the rendered view with the
+## shipped detector; writes runs/demo (video, figures, metrics, report.html) and prints the report path
 demo: $(CORE)
-	$(BIN)/scopepilot simulate --scenario IV-D --robot ur3 --out runs/demo
+	$(BIN)/scopepilot demo --scenario IV-D --robot ur3 --out runs/demo
 
 ## test: install what the tests need and run them
 test: $(STAMP)

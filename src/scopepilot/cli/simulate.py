@@ -49,7 +49,8 @@ def simulate(
     camera_rate: float = typer.Option(30.0, help="With --vision: frames per second of the rendered camera."),
     latency: float = typer.Option(0.05, help="With --vision: perception latency (s)."),
     video: bool = typer.Option(True, "--video/--no-video",
-                               help="With --vision: write endoscope.mp4, the annotated endoscope view."),
+                               help="With --vision: write the annotated endoscope view, endoscope.mp4 and "
+                                    "endoscope.webm (for browsers)."),
 ) -> None:
     from scopepilot.sim.loop import ClosedLoopSimulator
     from scopepilot.sim.output import write_run
@@ -73,8 +74,12 @@ def simulate(
             sims = [(VisionLoopSimulator(sc, percept, robot=robot, controller=controller, config=vcfg), o)
                     for sc, o in jobs]
             if video:
+                from scopepilot.render.annotate import EndoscopeRecorder
+
                 for sim, o in sims:
-                    sim.frame_hook = _video_hook(sim, o / "endoscope.mp4", camera_rate)
+                    prof = sim.params.tracking.profile
+                    sim.frame_hook = EndoscopeRecorder(sim.camera, prof.r_px, prof.R_px,
+                                                       [o / "endoscope.mp4", o / "endoscope.webm"], camera_rate)
         else:
             sims = [(ClosedLoopSimulator(sc, robot=robot, controller=controller), o) for sc, o in jobs]
     except (ScenarioError, ValueError, RuntimeError) as err:
@@ -99,8 +104,9 @@ def simulate(
             summary.append((result.metrics, paths["report"]))
 
     for hook in writers:
-        hook.writer.close()
-        print(f"video: {hook.writer.path}")
+        hook.close()
+        for path in hook.paths:
+            print(f"video: {path}")
     table = Table(title="scopepilot simulate")
     for col in ("scenario", "controller", "robot", "error mean px", "inside R", "in view", "RCM max m",
                 "unreachable", "× real time"):
@@ -114,21 +120,3 @@ def simulate(
         print(f"report: {report}")
     if failed:
         raise typer.Exit(code=1)
-
-
-def _video_hook(sim, path: Path, fps: float):
-    """A frame hook that writes the annotated endoscope view of a vision run to ``path``."""
-    import numpy as np
-
-    from scopepilot.render.annotate import VideoWriter, annotate
-
-    prof = sim.params.tracking.profile
-    writer = VideoWriter(path, fps)
-
-    def hook(t, frame, perceived, labels, v_track_cam, held):
-        true_uv = np.array([lab.uv for lab in labels], float).reshape(-1, 2)
-        writer.write(annotate(frame.bgr, sim.camera, prof.r_px, prof.R_px, perceived.boxes, perceived.uv, true_uv,
-                              v_track_cam, t, held))
-
-    hook.writer = writer
-    return hook

@@ -41,11 +41,18 @@ def annotate(image: np.ndarray, camera: PinholeCamera, r_px: float, R_px: float,
     return img
 
 
+#: OpenCV codec per container: mp4v is what every player reads; VP8 in WebM plays in every browser
+CODECS = {".mp4": "mp4v", ".webm": "VP80"}
+
+
 class VideoWriter:
-    """An MP4 (mp4v) writer that opens on the first frame and refuses silently broken files."""
+    """A video writer (codec from the suffix, see ``CODECS``) that opens on the first frame and
+    refuses silently broken files."""
 
     def __init__(self, path: str | Path, fps: float) -> None:
         self.path = Path(path)
+        if self.path.suffix not in CODECS:
+            raise ValueError(f"video: {self.path.name}: use a {' or '.join(CODECS)} file name")
         self.fps = fps
         self._w = None
 
@@ -53,11 +60,45 @@ class VideoWriter:
         if self._w is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             h, w = image.shape[:2]
-            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*CODECS[self.path.suffix]), self.fps, (w, h))
             if not self._w.isOpened():
-                raise RuntimeError(f"video: OpenCV cannot write {self.path} (mp4v codec missing?)")
+                raise RuntimeError(f"video: OpenCV cannot write {self.path} ({CODECS[self.path.suffix]} codec missing?)")
         self._w.write(image)
 
     def close(self) -> None:
         if self._w is not None:
             self._w.release()
+
+
+class EndoscopeRecorder:
+    """A vision-loop frame hook (see :class:`~scopepilot.sim.vision_loop.VisionLoopSimulator`)
+    that writes the annotated endoscope view to one or more videos (e.g. ``.mp4`` and ``.webm``).
+
+    Parameters
+    ----------
+    camera : PinholeCamera
+    r_px, R_px : float
+        The space-vector law's circles (px).
+    paths : list of path
+    fps : float
+        The camera rate (Hz): one video frame per rendered frame.
+    """
+
+    def __init__(self, camera: PinholeCamera, r_px: float, R_px: float, paths: list[Path], fps: float) -> None:
+        self.camera, self.r_px, self.R_px = camera, r_px, R_px
+        self.writers = [VideoWriter(p, fps) for p in paths]
+
+    @property
+    def paths(self) -> list[Path]:
+        return [w.path for w in self.writers]
+
+    def __call__(self, t, frame, perceived, labels, v_track_cam, held) -> None:
+        true_uv = np.array([lab.uv for lab in labels], float).reshape(-1, 2)
+        img = annotate(frame.bgr, self.camera, self.r_px, self.R_px, perceived.boxes, perceived.uv, true_uv,
+                       v_track_cam, t, held)
+        for w in self.writers:
+            w.write(img)
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.close()

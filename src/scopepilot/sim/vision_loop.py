@@ -96,6 +96,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
     frame_hook : callable, optional
         ``frame_hook(t, frame, perceived, labels, v_track_cam, held)`` for every rendered frame
         (e.g. the annotated video); ``v_track_cam`` and ``held`` describe the last command.
+        Its time is reported as ``recorder_s`` and left out of ``realtime_factor``: a
+        recorder is not part of the loop a robot would run.
     """
 
     def __init__(self, scenario: Scenario, perception: Perception, robot: str | None = None,
@@ -133,6 +135,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         centroid_errors: list[float] = []
         compute_s: list[float] = []
         render_s: list[float] = []
+        hook_s = 0.0  # the recorder (annotated video): output, not part of the loop's real-time budget
         error = None
         done = 0
         every = max(1, n // 100)
@@ -167,7 +170,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         pending.append((t + vc.latency, perceived))
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
+                            h0 = time.perf_counter()
                             self.frame_hook(t, frame, perceived, labels, ts["v_track_cam"][last], bool(ts["held"][last]))
+                            hook_s += time.perf_counter() - h0
                         frames += 1
                         next_frame = frames * period
                     while pending and pending[0][0] <= t + 1e-12:
@@ -196,8 +201,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         progress(done, n)
         except Exception as exc:  # keep what was computed; the caller writes it and reports
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
-        wall = time.perf_counter() - wall0
+        wall = time.perf_counter() - wall0 - hook_s
         return self._result(ts, causes, done, wall, error, extra_metrics={
+            "recorder_s": hook_s,
             "perception": getattr(self.perception, "name", type(self.perception).__name__),
             "camera_rate_hz": vc.camera_rate,
             "frames_rendered": frames,
