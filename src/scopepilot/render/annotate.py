@@ -92,8 +92,7 @@ class EndoscopeRecorder:
     def paths(self) -> list[Path]:
         return [w.path for w in self.writers]
 
-    def __call__(self, t, frame, perceived, labels, v_track_cam, held) -> None:
-        true_uv = np.array([lab.uv for lab in labels], float).reshape(-1, 2)
+    def __call__(self, t, frame, perceived, true_uv, v_track_cam, held) -> None:
         img = annotate(frame.bgr, self.camera, self.r_px, self.R_px, perceived.boxes, perceived.uv, true_uv,
                        v_track_cam, t, held)
         for w in self.writers:

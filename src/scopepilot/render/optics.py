@@ -50,6 +50,11 @@ class OpticsConfig(BaseModel):
     smoke: bool = False
     smoke_density: float = Field(8.0, ge=0.0, description="opacity rate (1/m)")
     smoke_colour_bgr: tuple[int, int, int] = (205, 210, 215)
+
+    @property
+    def needs_depth(self) -> bool:
+        """Whether an effect reads the depth map (highlights, defocus, smoke)."""
+        return self.specular or self.defocus or self.smoke
     noise: bool = False
     noise_sigma: float = Field(3.0, ge=0.0, description="read noise (grey levels)")
     shot_noise: float = Field(0.6, ge=0.0, description="shot noise: σ = shot·√(level) (grey levels)")

@@ -38,9 +38,14 @@ class PerceivedTips:
 
 
 class Perception(Protocol):
-    """Anything that maps a rendered frame to the tips it finds."""
+    """Anything that maps a rendered frame to the tips it finds.
+
+    ``needs_segmentation`` says whether it reads the frame's depth and segmentation (the
+    vision loop then renders that pass for every frame) or the colour image alone.
+    """
 
     name: str
+    needs_segmentation: bool
 
     def __call__(self, frame: RenderedFrame) -> PerceivedTips: ...
 
@@ -55,6 +60,7 @@ class MaskPerception:
     """
 
     name = "mask"
+    needs_segmentation = True
 
     def __init__(self, min_pixels: int = 40) -> None:
         if min_pixels < 1:
@@ -93,6 +99,7 @@ class DetectorPerception:
     """
 
     name = "detector"
+    needs_segmentation = False  # the colour image only, as on a robot
 
     def __init__(self, model_path=None, algorithm_b=None) -> None:
         try:

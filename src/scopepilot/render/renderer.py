@@ -51,13 +51,19 @@ class RenderedFrame:
         True on the jaws (the tip region) of any instrument.
     geom : (H, W) int32
         MuJoCo geom id per pixel (−1: background).
+
+    The last four are ``None`` for a colour-only render (``render(segmentation=False)``).
     """
 
     bgr: np.ndarray
-    depth: np.ndarray
-    instrument: np.ndarray
-    tip_region: np.ndarray
-    geom: np.ndarray
+    depth: np.ndarray | None
+    instrument: np.ndarray | None
+    tip_region: np.ndarray | None
+    geom: np.ndarray | None
+
+    @property
+    def has_segmentation(self) -> bool:
+        return self.geom is not None
 
 
 class EndoscopeRenderer:
@@ -155,8 +161,10 @@ class EndoscopeRenderer:
             return (dd / (d + c)).astype(np.float32)
         return (near / (1.0 - d * (1.0 - near / far))).astype(np.float32)  # classic z in [0, 1]
 
-    def render(self, color: bool = True) -> RenderedFrame:
-        """Render the scene as posed by :meth:`EndoscopeScene.pose`: colour (unless ``color=False``), depth, segmentation."""
+    def render(self, color: bool = True, segmentation: bool = True) -> RenderedFrame:
+        """Render the scene as posed by :meth:`EndoscopeScene.pose`: colour (unless ``color=False``),
+        depth and segmentation (unless ``segmentation=False``: that pass costs about as much as
+        the colour one)."""
         r = self._r
         r.update_scene(self.scene.data, camera=self.scene.camera_id)
         self._set_frustum()
@@ -165,6 +173,8 @@ class EndoscopeRenderer:
             bgr = np.ascontiguousarray(rgb[..., ::-1])
         else:
             bgr = np.zeros((self.camera.height, self.camera.width, 3), np.uint8)
+        if not segmentation:
+            return RenderedFrame(bgr=bgr, depth=None, instrument=None, tip_region=None, geom=None)
         geom_seg, depth = self._segment_and_depth()
         geom = geom_seg
         hit = geom >= 0

@@ -9,7 +9,8 @@ Timing::
              velocity, roll kept)
 
 so the measurement used at time t comes from the frame taken at t − latency (rounded down
-to the camera's clock). Only detected tips reach the controller (``cam_p`` is ``None``: the
+to the camera's clock). Perception is scored against the rendered truth (labels from the
+depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach the controller (``cam_p`` is ``None``: the
 space-vector law then works from bearings). The tracking metrics use the true tips, as in
 the geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
 true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
@@ -46,12 +47,18 @@ class VisionLoopConfig:
     latency: float = 0.05
     match_px: float = 25.0
     optics: OpticsConfig = OpticsConfig(specular=False)
+    #: score perception against the rendered truth on every n-th frame (the truth needs the
+    #: depth + segmentation pass, which costs as much as the colour image; the loop itself
+    #: sees every frame either way)
+    evaluate_every: int = 3
 
     def __post_init__(self) -> None:
         if not 0.5 <= self.camera_rate <= 1000.0:
             raise ValueError(f"vision.camera_rate: must be in [0.5, 1000] Hz, got {self.camera_rate}")
         if not 0.0 <= self.latency <= 2.0:
             raise ValueError(f"vision.latency: must be in [0, 2] s, got {self.latency}")
+        if self.evaluate_every < 1:
+            raise ValueError(f"vision.evaluate_every: must be ≥ 1 (every n-th frame), got {self.evaluate_every}")
 
 
 def make_perception(kind: str, model_path: str | Path | None = None) -> Perception:
@@ -94,8 +101,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
     config : VisionLoopConfig, optional
     scene : SceneConfig, optional
     frame_hook : callable, optional
-        ``frame_hook(t, frame, perceived, labels, v_track_cam, held)`` for every rendered frame
-        (e.g. the annotated video); ``v_track_cam`` and ``held`` describe the last command.
+        ``frame_hook(t, frame, perceived, true_uv, v_track_cam, held)`` for every rendered frame
+        (e.g. the annotated video); ``true_uv`` are the projected true tips (NaN behind the
+        lens), ``v_track_cam`` and ``held`` describe the last command.
         Its time is reported as ``recorder_s`` and left out of ``realtime_factor``: a
         recorder is not part of the loop a robot would run.
     """
@@ -130,7 +138,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         current: PerceivedTips | None = None
         next_frame = 0.0
         frames = 0
+        evaluated = 0
         visible_true = 0
+        needs_segmentation = getattr(self.perception, "needs_segmentation", True) or vc.optics.needs_depth
         matched_errors: list[float] = []
         centroid_errors: list[float] = []
         compute_s: list[float] = []
@@ -149,29 +159,37 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                     T = lens.base_T_cam
                     R = T[:3, :3]
                     if t + 1e-12 >= next_frame:  # the camera takes a frame now
+                        evaluate = frames % vc.evaluate_every == 0
                         r0 = time.perf_counter()
                         self.scene.pose(T, tips_world[k], t)
-                        frame = renderer.render()
-                        image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam,
-                                             tissue=frame.instrument < 0)
+                        frame = renderer.render(segmentation=evaluate or needs_segmentation)
+                        if frame.has_segmentation:
+                            image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam,
+                                                 tissue=frame.instrument < 0)
+                        else:
+                            image = apply_optics(frame.bgr, None, vc.optics, rng, camera=cam)
                         if image is not frame.bgr:
                             frame = type(frame)(image, frame.depth, frame.instrument, frame.tip_region, frame.geom)
                         r1 = time.perf_counter()
                         perceived = self.perception(frame)
                         compute_s.append(time.perf_counter() - r1)
                         render_s.append(r1 - r0)
-                        labels = tip_labels(frame, self.scene, cam, T, tips_world[k])
-                        vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
-                        true_uv = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
-                        visible_true += len(vis)
-                        matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
-                        centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
-                        centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
+                        if evaluate:
+                            labels = tip_labels(frame, self.scene, cam, T, tips_world[k])
+                            vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
+                            true_uv = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
+                            visible_true += len(vis)
+                            matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
+                            centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
+                            centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
+                            evaluated += 1
                         pending.append((t + vc.latency, perceived))
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
                             h0 = time.perf_counter()
-                            self.frame_hook(t, frame, perceived, labels, ts["v_track_cam"][last], bool(ts["held"][last]))
+                            cam_now = (tips_world[k] - T[:3, 3]) @ R
+                            uv_now = np.where(cam_now[:, 2:3] > 0, cam.project(cam_now), np.nan)
+                            self.frame_hook(t, frame, perceived, uv_now, ts["v_track_cam"][last], bool(ts["held"][last]))
                             hook_s += time.perf_counter() - h0
                         frames += 1
                         next_frame = frames * period
@@ -207,6 +225,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             "perception": getattr(self.perception, "name", type(self.perception).__name__),
             "camera_rate_hz": vc.camera_rate,
             "frames_rendered": frames,
+            "frames_evaluated": evaluated,
             "detection_recall": (len(matched_errors) / visible_true) if visible_true else math.nan,
             "tip_error_median_px": float(np.median(matched_errors)) if matched_errors else math.nan,
             "barycenter_error_median_px": float(np.median(centroid_errors)) if centroid_errors else math.nan,
