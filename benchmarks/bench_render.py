@@ -1,7 +1,11 @@
 """Rendering speed: frames per second of the endoscope view at 640×480 (colour + depth +
 segmentation, and each pass alone), and the real-time factor of ``simulate --vision``.
 
-Usage: ``PYTHONPATH=src python benchmarks/bench_render.py [--frames N] [--duration S] [--perception mask|detector]``
+The vision loop runs with the shipped detector (the system) and with the mask perception
+(segmentation of the render, no network) in the same run, on the default
+``VisionLoopConfig`` (30 Hz camera, truth scored every 3rd frame), without a recorder.
+
+Usage: ``PYTHONPATH=src python benchmarks/bench_render.py [--frames N] [--duration S]``
 """
 
 from __future__ import annotations
@@ -16,7 +20,6 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds of the vision loop")
-    ap.add_argument("--perception", default="mask", choices=["mask", "detector"])
     args = ap.parse_args(argv)
 
     from scopepilot.render.gl import GL_BACKEND
@@ -53,12 +56,12 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  {'colour only':32s} {args.frames / dt:6.1f} frames/s   ({1e3 * dt / args.frames:.1f} ms/frame)")
 
     short = type(sc).model_validate({**sc.model_dump(), "duration": args.duration})
-    res = VisionLoopSimulator(short, make_perception(args.perception)).run()
-    m = res.metrics
-    print(f"  vision loop ({args.perception}, 30 Hz camera, {args.duration:.0f} s of IV-D): real-time factor "
-          f"{m['realtime_factor']:.2f} (render {m['render_ms_median']:.1f} ms, perception "
-          f"{m['perception_compute_ms_median']:.1f} ms per frame; inside R {m['inside_R_fraction']:.3f}, "
-          f"recall {m['detection_recall']:.3f}, tip error {m['tip_error_median_px']:.1f} px)")
+    for perception in ("detector", "mask"):
+        m = VisionLoopSimulator(short, make_perception(perception)).run().metrics
+        print(f"  vision loop ({perception}, 30 Hz camera, {args.duration:.0f} s of IV-D): real-time factor "
+              f"{m['realtime_factor']:.2f} (render {m['render_ms_median']:.1f} ms, perception "
+              f"{m['perception_compute_ms_median']:.1f} ms per frame; inside R {m['inside_R_fraction']:.3f}, "
+              f"recall {m['detection_recall']:.3f}, Algorithm B error {m['barycenter_error_median_px']:.1f} px)")
 
 
 if __name__ == "__main__":

@@ -81,3 +81,27 @@ def test_vision_loop_brings_tips_that_start_outside_R_back_inside():
     inside = np.all(ts["tip_d"][late] <= R, axis=1)
     assert inside.mean() >= 0.95
     assert res.metrics["inside_R_fraction"] > 0.5
+
+
+class _NoPerception:
+    name = "none"
+    needs_segmentation = False
+
+    def __call__(self, frame):
+        return PerceivedTips(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)))
+
+
+def test_shipped_detector_closes_the_loop_where_a_frozen_camera_loses_the_tip():
+    """IV-A's instrument leaves R within 3 s if the camera does not follow; with the shipped
+    detector and Algorithm B on the rendered colour image alone, the loop keeps it inside."""
+    from scopepilot.sim.scenario import builtin_scenario
+
+    sc = _short(builtin_scenario("IV-A"), 3.0)
+    frozen = VisionLoopSimulator(sc, _NoPerception()).run().metrics
+    assert frozen["inside_R_fraction"] < 0.6
+    m = VisionLoopSimulator(sc, make_perception("detector")).run().metrics
+    assert m["status"] == "ok" and m["perception"] == "detector"
+    assert m["inside_R_fraction"] >= 0.95
+    assert m["detection_recall"] >= 0.6
+    assert m["barycenter_error_median_px"] <= 3.0
+    assert m["frames_evaluated"] == 30 and m["frames_rendered"] == 90

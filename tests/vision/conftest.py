@@ -1,4 +1,4 @@
-"""Shared assets: generated frames and the shipped model."""
+"""Shared assets: generated frames and the detector trained on them."""
 
 import os
 import tempfile
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from scopepilot.vision import SHIPPED_MODEL
+from scopepilot.vision import SYNTHETIC_MODEL
 from scopepilot.vision.synthetic import render_frame
 
 # Ultralytics must never reach the network or write into $HOME during tests
@@ -15,9 +15,10 @@ os.environ.setdefault("YOLO_CONFIG_DIR", str(Path(tempfile.gettempdir()) / "scop
 
 
 @pytest.fixture(scope="session")
-def shipped_model() -> Path:
-    assert SHIPPED_MODEL.is_file(), f"shipped model missing: {SHIPPED_MODEL}"
-    return SHIPPED_MODEL
+def synthetic_model() -> Path:
+    """The detector trained on the synthetic generator (the shipped default is trained on renders)."""
+    assert SYNTHETIC_MODEL.is_file(), f"model missing: {SYNTHETIC_MODEL}"
+    return SYNTHETIC_MODEL
 
 
 @pytest.fixture(scope="session")

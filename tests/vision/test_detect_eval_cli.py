@@ -1,16 +1,17 @@
-"""``scopepilot detect-eval`` on a fresh generated set scores the shipped model through the ONNX path."""
+"""``scopepilot detect-eval`` on a fresh generated set scores a model through the ONNX path."""
 
 import re
 
 from typer.testing import CliRunner
 
 from scopepilot.cli import app
+from scopepilot.vision import SYNTHETIC_MODEL
 from scopepilot.vision.synthetic import write_yolo_dataset
 
 
-def test_detect_eval_prints_metrics_of_the_shipped_model(tmp_path):
+def test_detect_eval_prints_metrics_of_the_synthetic_model(tmp_path):
     data = write_yolo_dataset(tmp_path / "d", 1, 24, seed=42)  # seeds unseen in training
-    res = CliRunner().invoke(app, ["detect-eval", "--data", str(data)])
+    res = CliRunner().invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL)])
     assert res.exit_code == 0, res.output
     nums = [float(x) for x in re.findall(r"│\s+([01]\.\d{3})\s+", res.output)]
     precision, recall, map50, map5095 = nums[:4]

@@ -28,10 +28,10 @@ def test_letterbox_geometry_matches_ultralytics_rule():
 
 
 @pytest.mark.parametrize("agnostic", [False, True])
-def test_decoder_matches_ultralytics_predictions(shipped_model, frames, agnostic):
+def test_decoder_matches_ultralytics_predictions(synthetic_model, frames, agnostic):
     ul = pytest.importorskip("ultralytics")
-    det = load_detector(shipped_model, conf=0.25, iou=0.7, agnostic=agnostic)
-    ref = ul.YOLO(str(shipped_model), task="detect")
+    det = load_detector(synthetic_model, conf=0.25, iou=0.7, agnostic=agnostic)
+    ref = ul.YOLO(str(synthetic_model), task="detect")
     n_boxes = 0
     for f in frames:
         ours = det.detect(f.image)
@@ -48,8 +48,8 @@ def test_decoder_matches_ultralytics_predictions(shipped_model, frames, agnostic
     assert n_boxes >= len(frames)  # the comparison saw real detections
 
 
-def test_shipped_model_finds_generated_tips(shipped_model, frames):
-    det = load_detector(shipped_model)
+def test_synthetic_model_finds_generated_tips(synthetic_model, frames):
+    det = load_detector(synthetic_model)
     assert list(det.class_names) == ["grasper", "scissors"]
     hits = total = 0
     for f in frames:
@@ -62,8 +62,8 @@ def test_shipped_model_finds_generated_tips(shipped_model, frames):
     assert hits / total >= 0.8
 
 
-def test_detector_is_picklable_for_worker_processes(shipped_model, frames):
-    det = load_detector(shipped_model)
+def test_detector_is_picklable_for_worker_processes(synthetic_model, frames):
+    det = load_detector(synthetic_model)
     clone = pickle.loads(pickle.dumps(det))
     a, b = det.detect(frames[0].image), clone.detect(frames[0].image)
     assert [d.xyxy for d in a] == [d.xyxy for d in b]
@@ -78,16 +78,16 @@ def test_missing_and_wrong_model_files_give_clear_errors(tmp_path):
         OnnxDetector(bad)
 
 
-def test_bad_frames_raise_frame_error(shipped_model):
-    det = load_detector(shipped_model)
+def test_bad_frames_raise_frame_error(synthetic_model):
+    det = load_detector(synthetic_model)
     for frame, msg in [(None, "None"), (np.zeros((0, 0, 3), np.uint8), "empty"),
                        (np.zeros((48, 64), np.uint8), "H×W×3"), (np.zeros((48, 64, 3), np.float32), "uint8")]:
         with pytest.raises(FrameError, match=msg):
             det.detect(frame)
 
 
-def test_nan_outputs_are_dropped_not_turned_into_detections(shipped_model):
-    det = load_detector(shipped_model)
+def test_nan_outputs_are_dropped_not_turned_into_detections(synthetic_model):
+    det = load_detector(synthetic_model)
     raw = np.zeros((6, 3), np.float32)
     raw[:, 0] = [100, 100, 20, 20, 0.9, 0.1]
     raw[:, 1] = [np.nan, 50, 20, 20, 0.95, 0.0]

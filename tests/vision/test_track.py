@@ -11,11 +11,13 @@ from typer.testing import CliRunner
 from scopepilot.cli import app
 from scopepilot.control.speed_profile import SpeedProfile
 from scopepilot.control.space_vector import SpaceVectorParams
-from scopepilot.vision import TipPipeline, load_detector
+from scopepilot.vision import SYNTHETIC_MODEL, TipPipeline, load_detector
 from scopepilot.vision.sources import open_source
 from scopepilot.vision.synthetic import render_frame
 from scopepilot.vision.track_csv import COLUMNS
 from scopepilot.vision.tracker import run_track
+
+SYN = str(SYNTHETIC_MODEL)  # these tests run on generated frames: the detector trained on them
 
 runner = CliRunner()
 PREFIX = "frame,time_s,n_tips,tip_index,class_id,class_name,confidence,u_px,v_px".split(",")
@@ -48,7 +50,7 @@ def video(tmp_path_factory, frames):
 
 def test_track_video_writes_csv_and_annotated_video(tmp_path, video):
     out, tips = tmp_path / "a.mp4", tmp_path / "t.csv"
-    res = runner.invoke(app, ["track", str(video), "--out", str(out), "--csv", str(tips),
+    res = runner.invoke(app, ["track", "--model", SYN, str(video), "--out", str(out), "--csv", str(tips),
                               "--r", "40", "--R", "150", "--vmax", "0.1"])
     assert res.exit_code == 0, res.output
     header = tips.read_text().splitlines()[0].split(",")
@@ -85,7 +87,7 @@ def test_tips_in_csv_match_generated_truth(tmp_path, frames):
     for i, f in enumerate(frames):
         cv2.imwrite(str(folder / f"{i:03d}.png"), f.image)
     tips = tmp_path / "t.csv"
-    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips)])
+    res = runner.invoke(app, ["track", "--model", SYN, str(folder), "--csv", str(tips)])
     assert res.exit_code == 0, res.output
     rows = [r for r in _rows(tips) if r["n_tips"] != "0"]
     errs = []
@@ -105,7 +107,7 @@ def test_corrupt_and_unreadable_frames_are_recorded_not_fatal(tmp_path, frames):
     (folder / "001.png").write_bytes(b"\x89PNG broken")
     cv2.imwrite(str(folder / "002.png"), frames[1].image)
     tips = tmp_path / "t.csv"
-    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips)])
+    res = runner.invoke(app, ["track", "--model", SYN, str(folder), "--csv", str(tips)])
     assert res.exit_code == 0, res.output
     rows = _rows(tips)
     bad = [r for r in rows if r["frame"] == "1"]
@@ -121,7 +123,7 @@ def test_corrupt_and_unreadable_frames_are_recorded_not_fatal(tmp_path, frames):
 def test_unreadable_or_missing_video_is_a_clear_error(tmp_path, make, msg):
     p = tmp_path / "clip.mp4"
     make(p)
-    res = runner.invoke(app, ["track", str(p), "--csv", str(tmp_path / "t.csv")])
+    res = runner.invoke(app, ["track", "--model", SYN, str(p), "--csv", str(tmp_path / "t.csv")])
     assert res.exit_code == 2 and msg in _text(res)
 
 
@@ -150,7 +152,7 @@ class _AbortAfter:
 
 def test_abort_mid_video_keeps_the_rows_already_computed(tmp_path, video):
     tips = tmp_path / "t.csv"
-    pipe = TipPipeline(_AbortAfter(load_detector(), 3))
+    pipe = TipPipeline(_AbortAfter(load_detector(SYNTHETIC_MODEL), 3))
     with pytest.raises(KeyboardInterrupt):
         run_track(open_source(str(video)), pipe, tips, tmp_path / "a.mp4", SpaceVectorParams(), math.radians(70))
     assert sorted({int(r["frame"]) for r in _rows(tips)}) == [0, 1, 2]
@@ -170,7 +172,7 @@ def test_config_file_sets_algorithm_b_fusion_and_speed(tmp_path, frames):
             "  fusion: {confidence_floor: 0.0, class_weights: {scissors: 0.0}}\n"
             "space_vector:\n  profile: {kind: linear, r_px: 10, R_px: 400, v_max: 0.05}\n")
         tips = tmp_path / f"{name}.csv"
-        res = runner.invoke(app, ["track", str(folder), "--csv", str(tips), "--config", str(cfg)])
+        res = runner.invoke(app, ["track", "--model", SYN, str(folder), "--csv", str(tips), "--config", str(cfg)])
         assert res.exit_code == 0, res.output
         rows[name] = _rows(tips)
     assert all(r["low_quality"] == "1" for r in rows["fixed"])  # the dim metal falls under tr_min
@@ -191,7 +193,7 @@ def test_config_file_sets_algorithm_b_fusion_and_speed(tmp_path, frames):
 def test_invalid_config_is_a_clear_error(tmp_path, video):
     cfg = tmp_path / "c.yaml"
     cfg.write_text("perception:\n  algorithm_b: {k_size: 4}\n")
-    res = runner.invoke(app, ["track", str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
+    res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
     assert res.exit_code == 2 and "k_size must be odd" in _text(res)
 
 
@@ -204,7 +206,7 @@ def test_truncated_video_keeps_the_frames_read_and_records_the_failure(tmp_path,
     data = src.read_bytes()
     src.write_bytes(data[: int(len(data) * 0.55)])  # a copy cut short: the index promises 10 frames
     tips = tmp_path / "t.csv"
-    res = runner.invoke(app, ["track", str(src), "--csv", str(tips), "--out", str(tmp_path / "a.mp4")])
+    res = runner.invoke(app, ["track", "--model", SYN, str(src), "--csv", str(tips), "--out", str(tmp_path / "a.mp4")])
     assert res.exit_code == 0, res.output
     rows = _rows(tips)
     last = int(rows[-1]["frame"])
@@ -225,7 +227,7 @@ def test_tips_mode_commands_the_weighted_sum_over_tips(tmp_path, frames):
     tips = tmp_path / "t.csv"
     cfg = tmp_path / "c.yaml"
     cfg.write_text("space_vector:\n  weighting: priority\n  profile: {r_px: 30, R_px: 250, v_max: 0.1}\n")
-    res = runner.invoke(app, ["track", str(folder), "--csv", str(tips), "--mode", "tips", "--config", str(cfg)])
+    res = runner.invoke(app, ["track", "--model", SYN, str(folder), "--csv", str(tips), "--mode", "tips", "--config", str(cfg)])
     assert res.exit_code == 0, res.output
     cam = PinholeCamera.from_hfov(640, 480, math.radians(70))
     prof = SpeedProfile(r_px=30, R_px=250, v_max=0.1)
@@ -249,7 +251,7 @@ def test_tips_mode_commands_the_weighted_sum_over_tips(tmp_path, frames):
 
 
 def test_missing_camera_is_a_clear_error(tmp_path):
-    res = runner.invoke(app, ["track", "9", "--csv", str(tmp_path / "t.csv")])
+    res = runner.invoke(app, ["track", "--model", SYN, "9", "--csv", str(tmp_path / "t.csv")])
     assert res.exit_code == 2 and "camera 9 could not be opened" in _text(res)
 
 
@@ -257,6 +259,6 @@ def test_unwritable_output_video_is_a_clear_error_and_keeps_rows(tmp_path, video
     tips = tmp_path / "t.csv"
     blocker = tmp_path / "file"
     blocker.write_text("a file where a folder should be")
-    res = runner.invoke(app, ["track", str(video), "--csv", str(tips), "--out", str(blocker / "a.mp4")])
+    res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tips), "--out", str(blocker / "a.mp4")])
     assert res.exit_code == 1 and "rows so far" in _text(res)
     assert len(_rows(tips)) >= 1

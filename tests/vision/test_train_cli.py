@@ -18,6 +18,19 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     det = OnnxDetector(out / "best.onnx")
     assert det.input_hw == (64, 96) and list(det.class_names) == ["grasper", "scissors"]
     assert "mAP50" in res.output
+    # a .pt model continues from its weights: AdamW at the fine-tuning rate, no warm-up
+    import yaml
+
+    from scopepilot.vision.ultralytics_detector import FINETUNE_LR0
+
+    first = yaml.safe_load((out / "args.yaml").read_text())
+    assert first["optimizer"] == "auto" and first["warmup_epochs"] > 0
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--model", str(out / "weights" / "best.pt"),
+                                   "--epochs", "1", "--imgsz", "64", "--export-imgsz", "64,96", "--batch", "4",
+                                   "--workers", "0", "--out", str(tmp_path / "run2")])
+    assert res.exit_code == 0, res.output
+    cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())
+    assert cont["optimizer"] == "AdamW" and cont["lr0"] == FINETUNE_LR0 and cont["warmup_epochs"] == 0
 
 
 def test_train_rejects_bad_arguments(tmp_path):

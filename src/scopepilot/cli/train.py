@@ -31,12 +31,14 @@ def _parse_imgsz(text: str) -> int | tuple[int, int]:
         "Train a tip detector with Ultralytics, offline: the network is built from a model yaml "
         "(random initialization, nothing is downloaded), then exported to ONNX for `scopepilot track`. "
         "Shipped configs: scopepilot-nano (fast default), yolov3-darknet53-tableii (seed 001 Table II, "
-        "640x480), yolov5s-appendix-d2 (seed 000 Appendix D.2, 608x608). Needs the 'train' extra."
+        "640x480), yolov5s-appendix-d2 (seed 000 Appendix D.2, 608x608). A .pt file as --model "
+        "continues training from its weights (AdamW at a low learning rate, no warm-up). "
+        "Needs the 'train' extra."
     ),
 )
 def train(
     data: Path = typer.Option(..., "--data", help="Ultralytics data.yaml (see `scopepilot make-tip-data`)."),
-    model: str = typer.Option("scopepilot-nano", "--model", help="Model yaml path or shipped config name."),
+    model: str = typer.Option("scopepilot-nano", "--model", help="Model yaml path, shipped config name, or .pt weights to continue from."),
     epochs: int = typer.Option(10, "--epochs", min=1, help="Training epochs."),
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Square training size (px)."),
     export_imgsz: Optional[str] = typer.Option(None, "--export-imgsz", help="ONNX input size N or H,W (e.g. 256,320 for 4:3 frames); default --imgsz."),

@@ -16,8 +16,10 @@ from scopepilot.vision.fusion import FusionConfig, TrackingPoint, fuse
 from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
 from scopepilot.vision.pipeline import FrameResult, PerceptionConfig, TipPipeline
 
-#: The trained model the project ships (see ``vision/models/README.md``).
+#: The default detector, trained on rendered endoscope views (``vision/models/scopepilot-nano.md``).
 SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
+#: The same network trained on the synthetic generator (``vision/models/scopepilot-nano-synthetic.md``).
+SYNTHETIC_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-synthetic.onnx"
 
 
 def load_detector(
@@ -29,7 +31,8 @@ def load_detector(
     Parameters
     ----------
     model_path : path, optional
-        An Ultralytics ONNX export; the shipped ``scopepilot-nano.onnx`` when omitted.
+        An Ultralytics ONNX export; the shipped ``scopepilot-nano.onnx`` (trained on rendered
+        endoscope views) when omitted.
     conf, iou : float
         Confidence and NMS IoU thresholds.
     threads : int
@@ -51,6 +54,6 @@ def load_detector(
 
 __all__ = [
     "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
-    "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
+    "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
     "fuse", "load_detector", "locate_tip",
 ]

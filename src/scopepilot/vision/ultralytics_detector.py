@@ -61,6 +61,10 @@ class TrainResult:
     metrics: dict[str, float]
 
 
+#: learning rate of a continued run (a quarter of what Ultralytics' "auto" picks for 2 classes)
+FINETUNE_LR0 = 4e-4
+
+
 def train(
     data: str | Path,
     model: str | Path,
@@ -90,9 +94,16 @@ def train(
         4:3 frame with less padding.
     on_epoch : callable, optional
         ``on_epoch(epoch, epochs)`` after each epoch (progress bars).
+
+    A ``.pt`` model continues training from its weights (*fine-tuning*): AdamW at
+    ``FINETUNE_LR0`` with no warm-up, instead of Ultralytics' automatic choice, whose
+    warm-up and restarted learning rate knocked a continued run's validation mAP50 back
+    to 0 for two epochs.
     """
     ul = _ultralytics()
     cfg = resolve_model_config(model)
+    finetune = cfg.suffix == ".pt"
+    schedule = dict(optimizer="AdamW", lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
     out = Path(out_dir).resolve()
     yolo = ul.YOLO(str(cfg), task="detect")
     if on_epoch is not None:
@@ -101,7 +112,7 @@ def train(
         data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
         device="cpu", pretrained=False, amp=False, plots=False, seed=seed, deterministic=True,
         project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
-        close_mosaic=max(1, epochs // 4), cache="ram",
+        close_mosaic=max(1, epochs // 4), cache="ram", **schedule,
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
