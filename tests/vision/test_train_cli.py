@@ -31,6 +31,26 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     assert res.exit_code == 0, res.output
     cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())
     assert cont["optimizer"] == "AdamW" and cont["lr0"] == FINETUNE_LR0 and cont["warmup_epochs"] == 0
+    # ...and really starts from them (Ultralytics drops a .pt's weights unless pretrained is true)
+    import torch
+    from ultralytics.nn.tasks import DetectionModel
+
+    def flat(state):  # the convolution kernels (BatchNorm statistics move fast in any run)
+        return torch.cat([v.float().ravel() for k, v in sorted(state.items()) if v.ndim == 4])
+
+    def _net(run):
+        ckpt = torch.load(run / "weights" / "best.pt", weights_only=False)
+        return ckpt.get("ema") or ckpt["model"]  # a finished run keeps its EMA weights as "model"
+
+    def weights(run):
+        return flat(_net(run).state_dict())
+
+    w1, w2 = weights(out), weights(tmp_path / "run2")
+    torch.manual_seed(0)
+    arch = _net(out).yaml
+    fresh = flat(DetectionModel(arch, nc=2, verbose=False).state_dict())  # a random initialization
+    # (measured: 0.76 when the weights are dropped and training restarts from scratch, 0.24 fine-tuned)
+    assert torch.linalg.norm(w2 - w1) < 0.5 * torch.linalg.norm(fresh - w1)
 
 
 def test_train_rejects_bad_arguments(tmp_path):

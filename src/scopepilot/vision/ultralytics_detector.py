@@ -61,7 +61,9 @@ class TrainResult:
     metrics: dict[str, float]
 
 
-#: learning rate of a continued run (a quarter of what Ultralytics' "auto" picks for 2 classes)
+#: optimizer and learning rate of a continued run (see :func:`train`): a quarter of the rate
+#: Ultralytics' "auto" picks for 2 classes, decaying to 1 % of it
+FINETUNE_OPTIMIZER = "AdamW"
 FINETUNE_LR0 = 4e-4
 
 
@@ -95,22 +97,22 @@ def train(
     on_epoch : callable, optional
         ``on_epoch(epoch, epochs)`` after each epoch (progress bars).
 
-    A ``.pt`` model continues training from its weights (*fine-tuning*): AdamW at
-    ``FINETUNE_LR0`` with no warm-up, instead of Ultralytics' automatic choice, whose
-    warm-up and restarted learning rate knocked a continued run's validation mAP50 back
-    to 0 for two epochs.
+    A ``.pt`` model continues training from its weights (*fine-tuning*), with
+    ``FINETUNE_OPTIMIZER`` at ``FINETUNE_LR0`` and no warm-up. (Ultralytics loads the
+    weights of a ``.pt`` model only with ``pretrained`` true; with ``pretrained=False``
+    it silently trains the ``.pt`` file's architecture from random initialization.)
     """
     ul = _ultralytics()
     cfg = resolve_model_config(model)
     finetune = cfg.suffix == ".pt"
-    schedule = dict(optimizer="AdamW", lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
+    schedule = dict(optimizer=FINETUNE_OPTIMIZER, lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
     out = Path(out_dir).resolve()
     yolo = ul.YOLO(str(cfg), task="detect")
     if on_epoch is not None:
         yolo.add_callback("on_fit_epoch_end", lambda tr: on_epoch(int(tr.epoch) + 1, int(tr.epochs)))
     yolo.train(
         data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
-        device="cpu", pretrained=False, amp=False, plots=False, seed=seed, deterministic=True,
+        device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
         project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
         close_mosaic=max(1, epochs // 4), cache="ram", **schedule,
     )
