@@ -20,4 +20,4 @@ def test_detect_eval_prints_metrics_of_the_synthetic_model(tmp_path):
 
 def test_detect_eval_missing_files(tmp_path):
     res = CliRunner().invoke(app, ["detect-eval", "--data", str(tmp_path / "x.yaml")])
-    assert res.exit_code == 2 and "not found" in res.output
+    assert res.exit_code == 2 and "not found" in " ".join(res.output.split())  # rich wraps long paths

@@ -55,7 +55,7 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
 
 def test_train_rejects_bad_arguments(tmp_path):
     res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "none.yaml")])
-    assert res.exit_code == 2 and "not found" in res.output
+    assert res.exit_code == 2 and "not found" in " ".join(res.output.split())  # rich wraps long paths
     data = write_yolo_dataset(tmp_path / "d", 1, 1)
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--export-imgsz", "100,50"])
     assert res.exit_code == 2 and "multiples of 32" in " ".join(res.output.split())
