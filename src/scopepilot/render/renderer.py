@@ -92,6 +92,8 @@ class EndoscopeRenderer:
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, cam.width)
         m.vis.global_.offheight = max(m.vis.global_.offheight, cam.height)
         self._r = mujoco.Renderer(m, cam.height, cam.width)
+        self._instrument_by_geom = np.concatenate([[-1], scene.geom_instrument]).astype(np.int16)
+        self._tip_by_geom = np.concatenate([[False], scene.geom_is_tip])
         self._uploaded_texture = True
 
     def close(self) -> None:
@@ -175,12 +177,9 @@ class EndoscopeRenderer:
             bgr = np.zeros((self.camera.height, self.camera.width, 3), np.uint8)
         if not segmentation:
             return RenderedFrame(bgr=bgr, depth=None, instrument=None, tip_region=None, geom=None)
-        geom_seg, depth = self._segment_and_depth()
-        geom = geom_seg
-        hit = geom >= 0
-        instrument = np.full(geom.shape, -1, np.int16)
-        instrument[hit] = self.scene.geom_instrument[geom[hit]]
-        tip_region = np.zeros(geom.shape, bool)
-        tip_region[hit] = self.scene.geom_is_tip[geom[hit]]
-        depth = np.where(hit, depth, np.inf).astype(np.float32)
+        geom, depth = self._segment_and_depth()
+        # one gather per image: tables indexed by geom id + 1, slot 0 for the background (−1)
+        instrument = self._instrument_by_geom[geom + 1]
+        tip_region = self._tip_by_geom[geom + 1]
+        depth[geom < 0] = np.inf
         return RenderedFrame(bgr=bgr, depth=depth, instrument=instrument, tip_region=tip_region, geom=geom)
