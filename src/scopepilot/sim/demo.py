@@ -93,11 +93,6 @@ def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, mode
     def report(name):
         return None if progress is None else (lambda done, total: progress(name, done, total))
 
-    # a few steps first: numba compiles the kinematics once per install, which would otherwise
-    # be timed as part of the first run's real-time factor
-    warm = type(scenario).model_validate({**scenario.model_dump(), "duration": 5 * scenario.dt})
-    ClosedLoopSimulator(warm, robot=robot).run()
-
     geometric = geo_sim.run(progress=report("geometric"))
     write_run(geometric, out / "geometric")
     try:

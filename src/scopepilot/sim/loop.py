@@ -158,6 +158,14 @@ class ClosedLoopSimulator:
         self.q0 = initial_joints(scenario, self.robot)
         self.backend = SimulatedRobot(self.robot, self.q0)
         self.arm = SafeArm(self.backend, self.geometry, scenario.safety, tissue=self.tissue)
+        self._compile_kernels()
+
+    def _compile_kernels(self) -> None:
+        """One planning step on a throw-away arm: numba compiles the kinematics once per
+        install, and that must not be timed as part of the first run's real-time factor."""
+        arm = SafeArm(SimulatedRobot(self.robot, self.q0), self.geometry, self.scenario.safety, tissue=self.tissue)
+        q, lens = arm.measure()
+        arm.execute(q, lens, np.zeros(3), self.scenario.dt, psi_rate=0.0)
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
         """Simulate; ``progress(done, total)`` is called about a hundred times.
