@@ -84,17 +84,22 @@ def tip_labels(frame: RenderedFrame, scene: EndoscopeScene, camera: PinholeCamer
             own_tip = (frame.instrument[r0:r1, c0:c1] == i) & frame.tip_region[r0:r1, c0:c1]
             unblocked = frame.depth[r0:r1, c0:c1] >= z - depth_tol
             vis = VISIBLE if bool(np.any(own_tip | unblocked)) else HIDDEN
-        mask = (frame.instrument == i) & frame.tip_region
-        n = int(mask.sum())
-        box = None
-        centroid = None
-        if n >= min_pixels:
-            rows = np.flatnonzero(mask.any(axis=1))
-            cols = np.flatnonzero(mask.any(axis=0))
-            x0, x1 = cols[0] - 0.5, cols[-1] + 0.5  # pixel edges: pixel k spans [k − ½, k + ½]
-            y0, y1 = rows[0] - 0.5, rows[-1] + 0.5
-            box = (0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0)
-            r_idx, c_idx = np.nonzero(mask)
-            centroid = (float(c_idx.mean()), float(r_idx.mean()))
+        n, box, centroid = region_box_and_centroid((frame.instrument == i) & frame.tip_region)
+        if n < min_pixels:
+            box = centroid = None
         out.append(TipLabel(i, ins.name, ins.class_id, (u, v), z, vis, box, n, centroid))
     return out
+
+
+def region_box_and_centroid(mask: np.ndarray) -> tuple[int, tuple | None, tuple | None]:
+    """Pixel count, bounding box ``(u_centre, v_centre, w, h)`` and centroid ``(u, v)`` of a mask (px).
+
+    The box spans pixel edges (pixel ``k`` covers ``[k − ½, k + ½]``); box and centroid are
+    ``None`` for an empty mask.
+    """
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return 0, None, None
+    x0, x1 = cols.min() - 0.5, cols.max() + 0.5
+    y0, y1 = rows.min() - 0.5, rows.max() + 0.5
+    return len(rows), (0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0), (float(cols.mean()), float(rows.mean()))

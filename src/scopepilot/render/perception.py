@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-import cv2
 import numpy as np
 
+from scopepilot.render.labels import region_box_and_centroid
 from scopepilot.render.renderer import RenderedFrame
 
 
@@ -71,13 +71,12 @@ class MaskPerception:
         uvs, confs, boxes = [], [], []
         inst = frame.instrument
         for i in np.unique(inst[inst >= 0]):
-            rows, cols = np.nonzero((inst == i) & frame.tip_region)
-            if len(rows) < self.min_pixels:
+            n, box, centroid = region_box_and_centroid((inst == i) & frame.tip_region)
+            if n < self.min_pixels:
                 continue
-            uvs.append((cols.mean(), rows.mean()))
-            confs.append(min(1.0, len(rows) / 400.0))
-            x0, x1, y0, y1 = cols.min(), cols.max(), rows.min(), rows.max()
-            boxes.append((0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0 + 1, y1 - y0 + 1))
+            uvs.append(centroid)
+            confs.append(min(1.0, n / 400.0))
+            boxes.append(box)
         return PerceivedTips(np.array(uvs, float).reshape(-1, 2), np.array(confs, float), np.array(boxes, float).reshape(-1, 4))
 
 

@@ -10,8 +10,8 @@ Timing::
 
 so the measurement used at time t comes from the frame taken at t − latency (rounded down
 to the camera's clock). Perception is scored against the rendered truth (labels from the
-depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach the controller (``cam_p`` is ``None``: the
-space-vector law then works from bearings). The tracking metrics use the true tips, as in
+depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach
+the controller (``cam_p`` is ``None``: the space-vector law then works from bearings). The tracking metrics use the true tips, as in
 the geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
 true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
 detection to true tip), ``barycenter_error_median_px`` (to the centroid of the tip's
@@ -158,16 +158,16 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                     q, lens = self.arm.measure()
                     T = lens.base_T_cam
                     R = T[:3, :3]
+                    cam_p = (tips_world[k] - T[:3, 3]) @ R
+                    z = cam_p[:, 2]
+                    uv_true = cam.project(cam_p)
                     if t + 1e-12 >= next_frame:  # the camera takes a frame now
                         evaluate = frames % vc.evaluate_every == 0
                         r0 = time.perf_counter()
                         self.scene.pose(T, tips_world[k], t)
                         frame = renderer.render(segmentation=evaluate or needs_segmentation)
-                        if frame.has_segmentation:
-                            image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam,
-                                                 tissue=frame.instrument < 0)
-                        else:
-                            image = apply_optics(frame.bgr, None, vc.optics, rng, camera=cam)
+                        tissue = frame.instrument < 0 if frame.has_segmentation else None
+                        image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam, tissue=tissue)
                         if image is not frame.bgr:
                             frame = type(frame)(image, frame.depth, frame.instrument, frame.tip_region, frame.geom)
                         r1 = time.perf_counter()
@@ -177,9 +177,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         if evaluate:
                             labels = tip_labels(frame, self.scene, cam, T, tips_world[k])
                             vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
-                            true_uv = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
+                            keypoints = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
                             visible_true += len(vis)
-                            matched_errors += [e for _, _, e in match_tips(true_uv, perceived.uv, vc.match_px)]
+                            matched_errors += [e for _, _, e in match_tips(keypoints, perceived.uv, vc.match_px)]
                             centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
                             centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
                             evaluated += 1
@@ -187,17 +187,13 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
                             h0 = time.perf_counter()
-                            cam_now = (tips_world[k] - T[:3, 3]) @ R
-                            uv_now = np.where(cam_now[:, 2:3] > 0, cam.project(cam_now), np.nan)
-                            self.frame_hook(t, frame, perceived, uv_now, ts["v_track_cam"][last], bool(ts["held"][last]))
+                            uv_seen = np.where(z[:, None] > 0, uv_true, np.nan)
+                            self.frame_hook(t, frame, perceived, uv_seen, ts["v_track_cam"][last], bool(ts["held"][last]))
                             hook_s += time.perf_counter() - h0
                         frames += 1
                         next_frame = frames * period
                     while pending and pending[0][0] <= t + 1e-12:
                         current = pending.pop(0)[1]
-                    cam_p = (tips_world[k] - T[:3, 3]) @ R
-                    z = cam_p[:, 2]
-                    uv_true = cam.project(cam_p)
                     r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
                     scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
                                        tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
