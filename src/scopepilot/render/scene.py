@@ -17,7 +17,7 @@ origin at the tip and ``+z`` pointing back along the shaft to the trocar.
 **The tip is the centre of the jaws**, half a ``jaw_length`` behind their apex: the jaws
 hinge ``jaw_length / 2`` behind it, reach ``jaw_length / 2`` ahead of it, and open and close
 periodically. The jaws are the *tip region* (what the detector boxes), and the tip is the
-point whose image Algorithm B's barycenter (DESIGN §4, Eq. 12–13) measures; with the apex
+point whose image Algorithm B's barycenter (DESIGN §4, Eq. 12–13, a reconstruction **[R]**) measures; with the apex
 as the tip instead, the barycenter sits 10 px behind it by construction (measured with
 true boxes on scenario IV-C), an offset no detector can remove. The scenario trajectory,
 the keypoint of a data set and the ground truth of the vision loop are all this point.
