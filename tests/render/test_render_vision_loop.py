@@ -105,3 +105,37 @@ def test_shipped_detector_closes_the_loop_where_a_frozen_camera_loses_the_tip():
     assert m["detection_recall"] >= 0.6
     assert m["barycenter_error_median_px"] <= 3.0
     assert m["frames_evaluated"] == 30 and m["frames_rendered"] == 90
+
+
+class _Flicker:
+    """The mask perception, but the right-most tip is missed on every other frame after the second."""
+
+    name = "flicker"
+    needs_segmentation = True
+
+    def __init__(self):
+        self.inner = make_perception("mask")
+        self.calls = 0
+
+    def __call__(self, frame):
+        p = self.inner(frame)
+        self.calls += 1
+        if self.calls > 2 and self.calls % 2 == 0 and p.count:
+            keep = np.arange(p.count) != np.argmax(p.uv[:, 0])
+            p = PerceivedTips(p.uv[keep], p.confidence[keep], p.boxes[keep])
+        return p
+
+
+@pytest.mark.parametrize("hold, seen_on_missed_frames", [(0.0, 2), (0.3, 3)])
+def test_a_tip_missed_every_other_frame_is_held_for_the_controller(hold, seen_on_missed_frames):
+    from scopepilot.vision.tip_tracks import TipTrackConfig
+
+    sc = _short(ivd(), 0.5)
+    cfg = VisionLoopConfig(camera_rate=30.0, latency=0.0, tracks=TipTrackConfig(hold_s=hold))
+    ts = VisionLoopSimulator(sc, _Flicker(), config=cfg).run().timeseries
+    late = ts["t"] > 3 / 30.0
+    frame = np.floor(ts["t"][late] * 30.0 + 1e-9).astype(int)
+    missed = frame % 2 == 1  # the loop's 4th, 6th, ... perception call: frames 3, 5, ...
+    assert np.all(ts["detections"][late][missed] == 2)
+    assert np.all(ts["detections"][late][missed] + ts["tips_held"][late][missed] == seen_on_missed_frames)
+    assert np.all(ts["tips_held"][late][~missed] == 0)

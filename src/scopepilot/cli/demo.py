@@ -32,6 +32,8 @@ def demo(
     duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
     camera_rate: float = typer.Option(30.0, help="Frames per second of the rendered camera."),
     latency: float = typer.Option(0.05, help="Perception latency (s)."),
+    hold: float = typer.Option(0.3, help="How long a tip the detector misses is held at its last position (s); "
+                                         "0 = each frame's detections only."),
     out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Output folder."),
 ) -> None:
     from scopepilot.sim.scenario import ScenarioError, builtin_scenario, load_scenario
@@ -51,7 +53,7 @@ def demo(
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console) as progress:
         tasks = {name: progress.add_task(f"{sc.name} {name}", total=None) for name in ("geometric", "vision")}
         try:
-            res = run_demo(sc, out, robot=robot, model=model, camera_rate=camera_rate, latency=latency,
+            res = run_demo(sc, out, robot=robot, model=model, camera_rate=camera_rate, latency=latency, hold=hold,
                            progress=lambda name, done, total: progress.update(tasks[name], completed=done, total=total))
         except (ValueError, RuntimeError, OSError, ImportError) as err:
             progress.console.print(f"[red]error:[/red] {err}")

@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from scopepilot.sim.vision_loop import match_tips
+from scopepilot.vision.tip_tracks import greedy_match as match_tips
 from scopepilot.vision.algorithm_b import AlgorithmBConfig
 
 

@@ -62,7 +62,7 @@ class DemoResult:
 
 
 def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, model: str | Path | None = None,
-             camera_rate: float = 30.0, latency: float = 0.05,
+             camera_rate: float = 30.0, latency: float = 0.05, hold: float = 0.3,
              progress: Callable[[str, int, int], None] | None = None) -> DemoResult:
     """Run ``scenario`` on geometric truth and through the rendered view; write both and the page.
 
@@ -70,6 +70,8 @@ def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, mode
     ----------
     model : path, optional
         ONNX detector; the shipped model when omitted.
+    camera_rate, latency, hold : float
+        Frames per second, perception latency (s) and how long a missed tip is held (s).
     progress : callable, optional
         ``progress(run_name, done_steps, total_steps)``.
 
@@ -80,11 +82,13 @@ def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, mode
     """
     from scopepilot.render.annotate import EndoscopeRecorder
     from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception
+    from scopepilot.vision.tip_tracks import TipTrackConfig
 
     out = Path(out)
     geo_sim = ClosedLoopSimulator(scenario, robot=robot)
     vis_sim = VisionLoopSimulator(scenario, make_perception("detector", model), robot=robot,
-                                  config=VisionLoopConfig(camera_rate=camera_rate, latency=latency))
+                                  config=VisionLoopConfig(camera_rate=camera_rate, latency=latency,
+                                                          tracks=TipTrackConfig(hold_s=hold)))
     prof = vis_sim.params.tracking.profile
     recorder = EndoscopeRecorder(vis_sim.camera, prof.r_px, prof.R_px,
                                  [out / "vision" / "endoscope.mp4", out / "vision" / "endoscope.webm"], camera_rate)

@@ -43,7 +43,7 @@ def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.nda
     cols["speed_limited"] = ts["speed_limited"].astype(int)
     cols["insertion_limited"] = ts["insertion_limited"].astype(int)
     cols["zoom_mode"] = ts["zoom"]
-    for key in ("held", "detections"):  # the vision loop's: camera held (nothing seen), tips detected
+    for key in ("held", "detections", "tips_held"):  # the vision loop's: camera held (nothing seen), tips detected, tips held
         if key in ts:
             cols[key] = np.asarray(ts[key]).astype(int)
     return cols

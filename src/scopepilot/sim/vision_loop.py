@@ -11,12 +11,14 @@ Timing::
 so the measurement used at time t comes from the frame taken at t − latency (rounded down
 to the camera's clock). Perception is scored against the rendered truth (labels from the
 depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach
-the controller (``cam_p`` is ``None``: the space-vector law then works from bearings). The tracking metrics use the true tips, as in
-the geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
-true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
-detection to true tip), ``barycenter_error_median_px`` (to the centroid of the tip's
-rendered jaws, what Algorithm B estimates; see :mod:`scopepilot.render.evaluate`) and
-``perception_latency_ms``.
+the controller (``cam_p`` is ``None``: the space-vector law then works from bearings),
+carried between frames by :class:`~scopepilot.vision.tip_tracks.TipTracks` (a missed tip is
+held ``tracks.hold_s``; the time series counts ``detections`` and ``tips_held`` apart). The
+tracking metrics use the true tips, as in the geometric run, so the two compare; the vision
+metrics add ``detection_recall`` (visible true tips matched by a detection within
+``match_px``), ``tip_error_median_px`` (matched detection to true tip),
+``barycenter_error_median_px`` (to the centroid of the tip's rendered jaws, what Algorithm B
+estimates; see :mod:`scopepilot.render.evaluate`) and ``perception_latency_ms``.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ import numpy as np
 from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
 from scopepilot.render.labels import VISIBLE, tip_labels
 from scopepilot.render.optics import OpticsConfig, apply_optics
-from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception, PerceivedTips
+from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception
 from scopepilot.render.renderer import EndoscopeRenderer
 from scopepilot.render.scene import EndoscopeScene, SceneConfig
 from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult, new_timeseries, record_step
 from scopepilot.sim.scenario import Scenario
+from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, TrackedTips
+from scopepilot.vision.tip_tracks import greedy_match as match_tips  # true tips ↔ detections, for scoring
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,9 @@ class VisionLoopConfig:
     #: depth + segmentation pass, which costs as much as the colour image; the loop itself
     #: sees every frame either way)
     evaluate_every: int = 3
+    #: how the tips are carried between frames (:mod:`scopepilot.vision.tip_tracks`); a tip the
+    #: detector misses is held ``hold_s`` (0: only each frame's own detections, as the seed)
+    tracks: TipTrackConfig = TipTrackConfig()
 
     def __post_init__(self) -> None:
         if not 0.5 <= self.camera_rate <= 1000.0:
@@ -68,25 +75,6 @@ def make_perception(kind: str, model_path: str | Path | None = None) -> Percepti
     if kind == "mask":
         return MaskPerception()
     raise ValueError(f"vision.perception: unknown perception {kind!r}; choose 'detector' or 'mask'")
-
-
-def match_tips(true_uv: np.ndarray, found_uv: np.ndarray, gate: float) -> list[tuple[int, int, float]]:
-    """Greedy nearest matching of true tips to detections within ``gate`` px: ``(true, found, distance)``."""
-    if len(true_uv) == 0 or len(found_uv) == 0:
-        return []
-    d = np.linalg.norm(true_uv[:, None, :] - found_uv[None, :, :], axis=-1)
-    pairs = []
-    used_t, used_f = set(), set()
-    for flat in np.argsort(d, axis=None):
-        i, j = np.unravel_index(flat, d.shape)
-        if d[i, j] > gate:
-            break
-        if i in used_t or j in used_f:
-            continue
-        used_t.add(i)
-        used_f.add(j)
-        pairs.append((int(i), int(j), float(d[i, j])))
-    return pairs
 
 
 class VisionLoopSimulator(ClosedLoopSimulator):
@@ -131,11 +119,13 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         ts = new_timeseries(times, tips_world)
         ts["held"] = np.zeros(n, dtype=bool)
         ts["detections"] = np.zeros(n, dtype=int)
+        ts["tips_held"] = np.zeros(n, dtype=int)
         causes: list[str | None] = [None] * n
         memory = ControllerMemory()
         period = 1.0 / vc.camera_rate
-        pending: list[tuple[float, PerceivedTips]] = []  # (available from, result), in capture order
-        current: PerceivedTips | None = None
+        pending: list[tuple[float, TrackedTips]] = []  # (available from, result), in capture order
+        current: TrackedTips | None = None
+        tracks = TipTracks(vc.tracks)
         next_frame = 0.0
         frames = 0
         evaluated = 0
@@ -183,7 +173,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                             centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
                             centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
                             evaluated += 1
-                        pending.append((t + vc.latency, perceived))
+                        pending.append((t + vc.latency, tracks.update(t, perceived.uv, perceived.confidence)))
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
                             h0 = time.perf_counter()
@@ -203,7 +193,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         memory = cmd.memory
                         plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target,
                                                 psi_rate=cmd.psi_rate)
-                        ts["detections"][k] = current.count
+                        ts["detections"][k] = current.count - current.held
+                        ts["tips_held"][k] = current.held
                     else:  # nothing detected (or no frame yet): the camera holds still
                         cmd = None
                         plan = self.arm.execute(q, lens, np.zeros(3), dt, psi_rate=0.0)
@@ -229,4 +220,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             "perception_compute_ms_median": 1e3 * float(np.median(compute_s)) if compute_s else math.nan,
             "render_ms_median": 1e3 * float(np.median(render_s)) if render_s else math.nan,
             "held_fraction": float(np.mean(ts["held"][:done])) if done else math.nan,
+            "tip_hold_s": vc.tracks.hold_s,
+            # of the tips the controller saw, the share that were held, not found
+            "tips_held_fraction": float(np.sum(ts["tips_held"][:done]))
+                                  / max(1, int(np.sum(ts["tips_held"][:done] + ts["detections"][:done]))),
         })

@@ -1,0 +1,162 @@
+"""Short-term memory of the tips between frames: a tip the detector loses is held a moment.
+
+The seed's tracking point (Eq. 14) is the barycenter of the tips found *in this frame*.
+When one of three tips is missed for a frame, or hidden for a few frames as instruments
+cross, that barycenter jumps by a third of the tips' spread and the camera chases the jump.
+In the rendered IV-D demo, changes in the number of detections made 62 % of the tracking
+point's image path (median jump 21 px against 3 px between frames with the same count).
+
+[R] So each tip keeps a track:
+
+- Tracks move with the *common motion* of the tips (the image shift the moving camera
+  gives them all): each track is first predicted by the mean shift of the tracks found in
+  the last frame, so that a fast pan does not break the association.
+- A detection continues the nearest predicted track within ``gate_px`` (greedy, nearest
+  first); one that continues no track starts a track.
+- A track that finds no detection is *held*: its position follows the tips found in this
+  frame (the prediction plus their mean correction), for at most ``hold_s``. It is held only
+  if it was found in at least ``confirm_frames`` frames (a one-frame false detection is not
+  kept), and reported only while some tip is found: with nothing found there is nothing to
+  anchor it, the controller sees no tip and the camera holds still, as in the seed; the
+  track waits where it was, within ``hold_s``, for the tips to come back.
+
+``hold_s = 0`` gives the seed's behaviour exactly (only this frame's tips).
+
+Examples
+--------
+>>> import numpy as np
+>>> tracks = TipTracks(TipTrackConfig(hold_s=0.1))
+>>> both = np.array([[100.0, 100.0], [300.0, 200.0]])
+>>> tracks.update(0.0, both, np.array([0.9, 0.8])).count
+2
+>>> tracks.update(1 / 30, both + 5.0, np.array([0.9, 0.8])).count  # the camera pans: 5 px a frame
+2
+>>> seen = tracks.update(2 / 30, np.array([[110.0, 110.0]]), np.array([0.9]))  # the second tip missed
+>>> seen.count, seen.held, seen.uv[1].tolist()  # held where the common motion puts it
+(2, 1, [310.0, 210.0])
+>>> tracks.update(0.2, np.array([[120.0, 120.0]]), np.array([0.9])).count  # held too long
+1
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def greedy_match(a_uv: np.ndarray, b_uv: np.ndarray, gate: float) -> list[tuple[int, int, float]]:
+    """Pair points of ``a_uv`` (N, 2) with points of ``b_uv`` (M, 2), nearest pairs first.
+
+    Returns ``(i, j, distance)`` for every pair within ``gate`` (px); each point is used once.
+    """
+    if len(a_uv) == 0 or len(b_uv) == 0:
+        return []
+    d = np.linalg.norm(a_uv[:, None, :] - b_uv[None, :, :], axis=-1)
+    pairs = []
+    used_a, used_b = set(), set()
+    for flat in np.argsort(d, axis=None):
+        i, j = np.unravel_index(flat, d.shape)
+        if d[i, j] > gate:
+            break
+        if i in used_a or j in used_b:
+            continue
+        used_a.add(i)
+        used_b.add(j)
+        pairs.append((int(i), int(j), float(d[i, j])))
+    return pairs
+
+
+@dataclass(frozen=True)
+class TipTrackConfig:
+    """How long a lost tip is held (s), how far a tip may stray from its prediction between
+    frames (px), and in how many frames a track must be found before it can be held."""
+
+    hold_s: float = 0.3
+    gate_px: float = 40.0
+    confirm_frames: int = 2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.hold_s) and 0.0 <= self.hold_s <= 5.0):
+            raise ValueError(f"tracks.hold_s: must be in [0, 5] s (0 = only this frame's tips), got {self.hold_s}")
+        if not (math.isfinite(self.gate_px) and self.gate_px > 0.0):
+            raise ValueError(f"tracks.gate_px: must be a positive distance in px, got {self.gate_px}")
+        if self.confirm_frames < 1:
+            raise ValueError(f"tracks.confirm_frames: must be ≥ 1 (frames a tip is found before it is held), "
+                             f"got {self.confirm_frames}")
+
+
+@dataclass(frozen=True)
+class TrackedTips:
+    """The tips the controller sees at one frame: found now, then held (px)."""
+
+    uv: np.ndarray  # (K, 2)
+    confidence: np.ndarray  # (K,)
+    held: int  # how many of them (the last ones) were not found in this frame
+
+    @property
+    def count(self) -> int:
+        return len(self.uv)
+
+
+class TipTracks:
+    """The tracks of the tips over frames (see the module docstring).
+
+    Parameters
+    ----------
+    config : TipTrackConfig, optional
+    """
+
+    def __init__(self, config: TipTrackConfig | None = None) -> None:
+        self.config = config or TipTrackConfig()
+        self._uv = np.zeros((0, 2))
+        self._conf = np.zeros(0)
+        self._seen = np.zeros(0)  # time each track was last found (s)
+        self._hits = np.zeros(0, dtype=int)  # frames each track was found in
+        self._shift = np.zeros(2)  # the common image motion of the tips over the last frame (px)
+
+    def update(self, t: float, uv: np.ndarray, confidence: np.ndarray) -> TrackedTips:
+        """Take the tips found in the frame taken at ``t`` (s); return the tips to track.
+
+        Raises
+        ------
+        ValueError
+            When ``uv`` is not (K, 2) with a confidence each, holds a NaN, or time runs back.
+        """
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        confidence = np.asarray(confidence, dtype=float).reshape(-1)
+        if len(confidence) != len(uv):
+            raise ValueError(f"tracks: {len(uv)} tips but {len(confidence)} confidences; give one per tip")
+        if not np.all(np.isfinite(uv)):
+            raise ValueError("tracks: a tip position is NaN or infinite; drop undetected tips instead of marking them NaN")
+        if len(self._seen) and t < float(self._seen.max()):
+            raise ValueError(f"tracks: frame time {t} s is before the last one ({self._seen.max()} s); "
+                             "call reset() to start a new sequence")
+        cfg = self.config
+        predicted = self._uv + self._shift
+        found = np.zeros(len(predicted), dtype=bool)
+        continued = np.zeros(len(uv), dtype=bool)
+        pairs = greedy_match(predicted, uv, cfg.gate_px)
+        for i, j, _ in pairs:
+            found[i] = continued[j] = True
+        moved = [uv[j] - self._uv[i] for i, j, _ in pairs]
+        correction = np.mean([uv[j] - predicted[i] for i, j, _ in pairs], axis=0) if pairs else np.zeros(2)
+        self._shift = np.mean(moved, axis=0) if moved else np.zeros(2)
+        kept = ~found & (self._hits >= cfg.confirm_frames) & (t - self._seen <= cfg.hold_s + 1e-9)
+        idx = [i for i, _, _ in pairs]
+        jdx = [j for _, j, _ in pairs]
+        new = ~continued
+        # with nothing found the kept tracks stay where they were (the camera holds still then)
+        kept_uv = predicted[kept] + correction if pairs else self._uv[kept]
+        self._uv = np.vstack([uv[jdx], uv[new], kept_uv])
+        self._conf = np.concatenate([confidence[jdx], confidence[new], self._conf[kept]])
+        self._seen = np.concatenate([np.full(len(pairs) + int(new.sum()), float(t)), self._seen[kept]])
+        self._hits = np.concatenate([self._hits[idx] + 1, np.ones(int(new.sum()), dtype=int), self._hits[kept]])
+        n_held = int(kept.sum()) if pairs else 0
+        n_out = len(pairs) + int(new.sum()) + n_held
+        return TrackedTips(self._uv[:n_out].copy(), self._conf[:n_out].copy(), held=n_held)
+
+    def reset(self) -> None:
+        """Forget every track (a new video, a cut)."""
+        self.__init__(self.config)
