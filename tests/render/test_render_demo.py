@@ -4,6 +4,7 @@ import json
 import re
 
 import cv2
+import numpy as np
 import pytest
 
 from render_testkit import ivd
@@ -61,3 +62,16 @@ def test_demo_geometric_run_is_the_plain_simulation(demo):
 def test_demo_with_a_missing_model_names_the_file(tmp_path):
     with pytest.raises(ModelLoadError, match="no_such_model.onnx"):
         run_demo(_short(ivd(), 0.5), tmp_path / "d", model=tmp_path / "no_such_model.onnx")
+
+
+def test_annotation_marks_held_tips_and_puts_the_tracking_point_at_the_mean_of_all():
+    from scopepilot.camera.pinhole import PinholeCamera
+    from scopepilot.render.annotate import annotate
+
+    cam = PinholeCamera.from_hfov(640, 480, np.radians(70.0))
+    blank = np.zeros((480, 640, 3), np.uint8)
+    found, held = np.array([[100.0, 100.0]]), np.array([[300.0, 300.0]])
+    img = annotate(blank, cam, 60, 200, np.zeros((0, 4)), found, np.zeros((0, 2)), None, 0.0, False, held_uv=held)
+    assert tuple(img[300, 300]) == (0, 140, 255)  # orange cross on the held tip
+    assert tuple(img[100, 100]) == (0, 255, 0)  # green cross on the found one
+    assert tuple(img[200, 200]) == (0, 255, 255)  # the yellow tracking point between them

@@ -33,6 +33,7 @@ def test_a_missed_tip_follows_the_common_motion_then_is_dropped():
         out = tracks.update(k / 30, np.array([a + k * pan]), np.array([0.9]))
         assert out.count == 2 and out.held == 1
         np.testing.assert_allclose(out.uv[1], b + k * pan)
+        np.testing.assert_allclose(out.held_uv, [b + k * pan])
         assert out.confidence[1] == 0.7
     out = tracks.update(5 / 30, np.array([a + 5 * pan]), np.array([0.9]))
     assert out.count == 1 and out.held == 0

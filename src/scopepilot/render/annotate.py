@@ -12,12 +12,13 @@ from scopepilot.camera.pinhole import PinholeCamera
 
 def annotate(image: np.ndarray, camera: PinholeCamera, r_px: float, R_px: float, boxes: np.ndarray,
              found_uv: np.ndarray, true_uv: np.ndarray, v_track_cam: np.ndarray | None, t: float,
-             held: bool) -> np.ndarray:
+             held: bool, held_uv: np.ndarray | None = None) -> np.ndarray:
     """Draw the overlay on a copy of ``image`` (BGR).
 
-    Cyan boxes: detections; green crosses: perceived tips; white rings: true tips; yellow
-    dot: tracking point (mean of the perceived tips); magenta arrow: the lateral tracking
-    command ``v_track`` in the image plane (camera x right, y down).
+    Cyan boxes: detections; green crosses: perceived tips; orange crosses: tips held from
+    earlier frames (``held_uv``, see :mod:`scopepilot.vision.tip_tracks`); white rings: true
+    tips; yellow dot: tracking point (mean of the perceived and held tips); magenta arrow: the
+    lateral tracking command ``v_track`` in the image plane (camera x right, y down).
     """
     img = image.copy()
     c = (int(round(camera.u0)), int(round(camera.v0)))
@@ -30,8 +31,12 @@ def annotate(image: np.ndarray, camera: PinholeCamera, r_px: float, R_px: float,
             cv2.circle(img, (int(round(u)), int(round(v))), 6, (255, 255, 255), 1, cv2.LINE_AA)
     for u, v in found_uv:
         cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 255, 0), cv2.MARKER_CROSS, 12, 2)
-    if len(found_uv):
-        s = found_uv.mean(axis=0)
+    held_uv = np.zeros((0, 2)) if held_uv is None else np.asarray(held_uv, float).reshape(-1, 2)
+    for u, v in held_uv:
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 140, 255), cv2.MARKER_CROSS, 12, 2)
+    seen = np.vstack([np.asarray(found_uv, float).reshape(-1, 2), held_uv])
+    if len(seen):
+        s = seen.mean(axis=0)
         cv2.circle(img, (int(round(s[0])), int(round(s[1]))), 5, (0, 255, 255), -1, cv2.LINE_AA)
     if v_track_cam is not None and np.all(np.isfinite(v_track_cam[:2])):
         tip = (int(c[0] + 600 * v_track_cam[0]), int(c[1] + 600 * v_track_cam[1]))  # 1 px per 1.7 mm/s
@@ -92,9 +97,9 @@ class EndoscopeRecorder:
     def paths(self) -> list[Path]:
         return [w.path for w in self.writers]
 
-    def __call__(self, t, frame, perceived, true_uv, v_track_cam, held) -> None:
+    def __call__(self, t, frame, perceived, tracked, true_uv, v_track_cam, held) -> None:
         img = annotate(frame.bgr, self.camera, self.r_px, self.R_px, perceived.boxes, perceived.uv, true_uv,
-                       v_track_cam, t, held)
+                       v_track_cam, t, held, held_uv=tracked.held_uv)
         for w in self.writers:
             w.write(img)
 

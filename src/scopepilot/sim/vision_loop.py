@@ -89,9 +89,10 @@ class VisionLoopSimulator(ClosedLoopSimulator):
     config : VisionLoopConfig, optional
     scene : SceneConfig, optional
     frame_hook : callable, optional
-        ``frame_hook(t, frame, perceived, true_uv, v_track_cam, held)`` for every rendered frame
-        (e.g. the annotated video); ``true_uv`` are the projected true tips (NaN behind the
-        lens), ``v_track_cam`` and ``held`` describe the last command.
+        ``frame_hook(t, frame, perceived, tracked, true_uv, v_track_cam, held)`` for every
+        rendered frame (e.g. the annotated video); ``perceived`` are the frame's detections,
+        ``tracked`` (:class:`~scopepilot.vision.tip_tracks.TrackedTips`) what the controller will
+        see from it, ``true_uv`` the projected true tips (NaN behind the lens), ``v_track_cam`` and ``held`` describe the last command.
         Its time is reported as ``recorder_s`` and left out of ``realtime_factor``: a
         recorder is not part of the loop a robot would run.
     """
@@ -173,12 +174,14 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                             centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
                             centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
                             evaluated += 1
-                        pending.append((t + vc.latency, tracks.update(t, perceived.uv, perceived.confidence)))
+                        tracked = tracks.update(t, perceived.uv, perceived.confidence)
+                        pending.append((t + vc.latency, tracked))
                         if self.frame_hook is not None:
                             last = max(k - 1, 0)
                             h0 = time.perf_counter()
                             uv_seen = np.where(z[:, None] > 0, uv_true, np.nan)
-                            self.frame_hook(t, frame, perceived, uv_seen, ts["v_track_cam"][last], bool(ts["held"][last]))
+                            self.frame_hook(t, frame, perceived, tracked, uv_seen, ts["v_track_cam"][last],
+                                            bool(ts["held"][last]))
                             hook_s += time.perf_counter() - h0
                         frames += 1
                         next_frame = frames * period

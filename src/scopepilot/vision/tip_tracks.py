@@ -99,6 +99,11 @@ class TrackedTips:
     def count(self) -> int:
         return len(self.uv)
 
+    @property
+    def held_uv(self) -> np.ndarray:
+        """The held tips (px), (held, 2)."""
+        return self.uv[len(self.uv) - self.held:]
+
 
 class TipTracks:
     """The tracks of the tips over frames (see the module docstring).
