@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 CORE   := $(VENV)/.installed-render
 STAMP  := $(VENV)/.installed-test
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench eval-detector clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,11 @@ test: $(STAMP)
 ## bench: speed figures (controller step, IK against roboticstoolbox, simulation real-time factor)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+## eval-detector: render the two held-out sets of the model card (once, into runs/) and score the
+## shipped detector on them: mAP50 class-wise and agnostic, Algorithm B tip error (runs/eval_detector.json)
+eval-detector: $(CORE)
+	$(BIN)/python benchmarks/eval_detector.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis
