@@ -13,9 +13,9 @@ def test_module_examples_hold():
     assert doctest.testmod(tip_tracks).failed == 0
 
 
-def test_hold_zero_is_the_seeds_per_frame_tips():
+def test_hold_and_merge_zero_are_the_seeds_per_frame_tips():
     rng = np.random.default_rng(3)
-    tracks = TipTracks(TipTrackConfig(hold_s=0.0))
+    tracks = TipTracks(TipTrackConfig(hold_s=0.0, merge_px=0.0))
     for k in range(50):
         uv = rng.uniform(0, 640, size=(rng.integers(0, 4), 2))
         out = tracks.update(k / 30, uv, np.ones(len(uv)))
@@ -101,6 +101,18 @@ def test_holding_removes_the_barycenter_jump_of_a_flickering_detection():
     assert paths[0.3] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_one_tip_found_twice_counts_once_and_leaves_no_ghost():
+    """Two boxes on the blades of one open jaw give two tips 6 px apart; the more confident stays."""
+    tracks = TipTracks(TipTrackConfig(hold_s=0.3, merge_px=15.0))
+    twice = np.array([[300.0, 100.0], [294.0, 101.0], [100.0, 200.0]])
+    for k in range(3):
+        out = tracks.update(k / 30, twice, np.array([0.6, 0.8, 0.9]))
+        assert out.count == 2
+        np.testing.assert_allclose(out.uv[0], [294.0, 101.0])
+    out = tracks.update(3 / 30, twice[[0, 2]], np.array([0.6, 0.9]))  # the other box only: same tip
+    assert out.count == 2 and out.held == 0
+
+
 def test_greedy_match_pairs_nearest_first_once_each():
     a = np.array([[0.0, 0.0], [10.0, 0.0]])
     b = np.array([[9.0, 0.0], [1.0, 0.0], [50.0, 0.0]])
@@ -125,5 +137,7 @@ def test_bad_config_is_named():
         TipTrackConfig(hold_s=-0.1)
     with pytest.raises(ValueError, match="tracks.gate_px"):
         TipTrackConfig(gate_px=0.0)
+    with pytest.raises(ValueError, match="tracks.merge_px"):
+        TipTrackConfig(merge_px=50.0, gate_px=40.0)
     with pytest.raises(ValueError, match="tracks.confirm_frames"):
         TipTrackConfig(confirm_frames=0)

@@ -8,6 +8,9 @@ point's image path (median jump 21 px against 3 px between frames with the same 
 
 [R] So each tip keeps a track:
 
+- Detections closer than ``merge_px`` to a more confident one are dropped first: the
+  detector sometimes boxes each blade of open jaws, and Algorithm B then finds one tip twice,
+  a few pixels apart, which would weigh that tip double and, held, leave a ghost.
 - Tracks move with the *common motion* of the tips (the image shift the moving camera
   gives them all): each track is first predicted by the mean shift of the tracks found in
   the last frame, so that a fast pan does not break the association.
@@ -20,7 +23,8 @@ point's image path (median jump 21 px against 3 px between frames with the same 
   anchor it, the controller sees no tip and the camera holds still, as in the seed; the
   track waits where it was, within ``hold_s``, for the tips to come back.
 
-``hold_s = 0`` gives the seed's behaviour exactly (only this frame's tips).
+``hold_s = 0`` and ``merge_px = 0`` give the seed's behaviour exactly (only this frame's tips,
+as found).
 
 Examples
 --------
@@ -68,20 +72,34 @@ def greedy_match(a_uv: np.ndarray, b_uv: np.ndarray, gate: float) -> list[tuple[
     return pairs
 
 
+def merge_duplicates(uv: np.ndarray, confidence: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of the tips to keep: most confident first, each dropping the others within ``radius`` px."""
+    keep: list[int] = []
+    for i in np.argsort(-confidence, kind="stable"):
+        if all(np.linalg.norm(uv[i] - uv[k]) >= radius for k in keep):
+            keep.append(int(i))
+    return np.array(sorted(keep), dtype=int)
+
+
 @dataclass(frozen=True)
 class TipTrackConfig:
     """How long a lost tip is held (s), how far a tip may stray from its prediction between
-    frames (px), and in how many frames a track must be found before it can be held."""
+    frames (px), in how many frames a track must be found before it can be held, and how
+    close two detections are taken for one tip (px)."""
 
     hold_s: float = 0.3
     gate_px: float = 40.0
     confirm_frames: int = 2
+    merge_px: float = 15.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.hold_s) and 0.0 <= self.hold_s <= 5.0):
             raise ValueError(f"tracks.hold_s: must be in [0, 5] s (0 = only this frame's tips), got {self.hold_s}")
         if not (math.isfinite(self.gate_px) and self.gate_px > 0.0):
             raise ValueError(f"tracks.gate_px: must be a positive distance in px, got {self.gate_px}")
+        if not (math.isfinite(self.merge_px) and 0.0 <= self.merge_px < self.gate_px):
+            raise ValueError(f"tracks.merge_px: must be in [0, gate_px = {self.gate_px}) px (0 = keep every detection), "
+                             f"got {self.merge_px}")
         if self.confirm_frames < 1:
             raise ValueError(f"tracks.confirm_frames: must be ≥ 1 (frames a tip is found before it is held), "
                              f"got {self.confirm_frames}")
@@ -139,6 +157,9 @@ class TipTracks:
             raise ValueError(f"tracks: frame time {t} s is before the last one ({self._seen.max()} s); "
                              "call reset() to start a new sequence")
         cfg = self.config
+        if cfg.merge_px > 0.0 and len(uv) > 1:
+            keep = merge_duplicates(uv, confidence, cfg.merge_px)
+            uv, confidence = uv[keep], confidence[keep]
         predicted = self._uv + self._shift
         found = np.zeros(len(predicted), dtype=bool)
         continued = np.zeros(len(uv), dtype=bool)
