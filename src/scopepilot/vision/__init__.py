@@ -20,6 +20,8 @@ from scopepilot.vision.pipeline import FrameResult, PerceptionConfig, TipPipelin
 SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
 #: The same network trained on the synthetic generator (``vision/models/scopepilot-nano-synthetic.md``).
 SYNTHETIC_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-synthetic.onnx"
+#: the shipped detector's weights exported at 256×320: ≈ 1.5× faster, a little less accurate (its card)
+FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-256x320.onnx"
 
 
 def load_detector(
@@ -54,6 +56,6 @@ def load_detector(
 
 __all__ = [
     "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
-    "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
+    "FAST_MODEL", "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
     "fuse", "load_detector", "locate_tip",
 ]
