@@ -32,8 +32,8 @@ def demo(
     duration: Optional[float] = typer.Option(None, help="Override the scenario's duration (s)."),
     camera_rate: float = typer.Option(30.0, help="Frames per second of the rendered camera."),
     latency: float = typer.Option(0.05, help="Perception latency (s)."),
-    hold: float = typer.Option(0.3, help="How long a tip the detector misses is held at its last position (s); "
-                                         "0 = each frame's detections only."),
+    hold: float = typer.Option(0.3, help="How long a tip the detector misses is held, moving with the tips "
+                                         "still seen (s); 0 = each frame's detections only."),
     out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Output folder."),
 ) -> None:
     from scopepilot.sim.scenario import ScenarioError, builtin_scenario, load_scenario

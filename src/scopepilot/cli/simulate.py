@@ -26,8 +26,8 @@ IV-B, IV-C, IV-D, IV-E) into one sub-folder each.
 --vision closes the loop through the rendered endoscope view (MuJoCo): the camera renders
 at --camera-rate while the control loop runs at its step, perception (--perception:
 the shipped detector, or 'mask', a segmentation of the render) runs on every frame with
---latency, only detected tips reach the controller (a tip the detector misses is held at
-its last position for --hold seconds), and the lens holds still when nothing is
+--latency, only detected tips reach the controller (a tip the detector misses is held for
+--hold seconds, moving with the tips still seen), and the lens holds still when nothing is
 detected. metrics.json then adds detection_recall, tip_error_median_px and
 perception_latency_ms.""")
 def simulate(
@@ -49,8 +49,9 @@ def simulate(
     model: Optional[Path] = typer.Option(None, help="With --vision --perception detector: an ONNX model file."),
     camera_rate: float = typer.Option(30.0, help="With --vision: frames per second of the rendered camera."),
     latency: float = typer.Option(0.05, help="With --vision: perception latency (s)."),
-    hold: float = typer.Option(0.3, help="With --vision: how long a tip the detector misses is held at its last "
-                                         "position (s); 0 = each frame's detections only, as in the seed."),
+    hold: float = typer.Option(0.3, help="With --vision: how long a tip the detector misses is held, moving "
+                                         "with the tips still seen (s); 0 = each frame's detections only, "
+                                         "as in the seed."),
     video: bool = typer.Option(True, "--video/--no-video",
                                help="With --vision: write the annotated endoscope view, endoscope.mp4 and "
                                     "endoscope.webm (for browsers)."),
