@@ -71,6 +71,16 @@ def test_nothing_found_means_nothing_held():
     assert tracks.update(4 / 30, np.array([[300.0, 200.0]]), np.ones(1)).count == 2  # back within hold_s
 
 
+def test_a_held_tip_needs_a_continued_track_to_anchor_it():
+    """Tips found, but none continues a track (a cut, a jump): nothing is held, the new tips start over."""
+    tracks = TipTracks(TipTrackConfig(hold_s=0.3))
+    for k in range(3):
+        tracks.update(k / 30, np.array([[300.0, 200.0], [100.0, 100.0]]), np.ones(2))
+    out = tracks.update(3 / 30, np.array([[600.0, 450.0]]), np.ones(1))
+    assert out.count == 1 and out.held == 0
+    np.testing.assert_allclose(out.found_uv, [[600.0, 450.0]])
+
+
 def test_a_detection_continues_the_nearest_track_within_the_gate():
     tracks = TipTracks(TipTrackConfig(hold_s=1.0, gate_px=40.0))
     for t in (0.0, 0.05):

@@ -98,7 +98,8 @@ class EndoscopeRecorder:
         return [w.path for w in self.writers]
 
     def __call__(self, t, frame, perceived, tracked, true_uv, v_track_cam, held) -> None:
-        img = annotate(frame.bgr, self.camera, self.r_px, self.R_px, perceived.boxes, perceived.uv, true_uv,
+        # the tips as the controller gets them (duplicates merged, held ones added); boxes as detected
+        img = annotate(frame.bgr, self.camera, self.r_px, self.R_px, perceived.boxes, tracked.found_uv, true_uv,
                        v_track_cam, t, held, held_uv=tracked.held_uv)
         for w in self.writers:
             w.write(img)

@@ -13,7 +13,8 @@ to the camera's clock). Perception is scored against the rendered truth (labels 
 depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach
 the controller (``cam_p`` is ``None``: the space-vector law then works from bearings),
 carried between frames by :class:`~scopepilot.vision.tip_tracks.TipTracks` (a missed tip is
-held ``tracks.hold_s``; the time series counts ``detections`` and ``tips_held`` apart). The
+held ``tracks.hold_s``; the time series counts ``detections``, the tips found after merging
+duplicates, and ``tips_held`` apart). The
 tracking metrics use the true tips, as in the geometric run, so the two compare; the vision
 metrics add ``detection_recall`` (visible true tips matched by a detection within
 ``match_px``), ``tip_error_median_px`` (matched detection to true tip),

@@ -19,9 +19,10 @@ point's image path (median jump 21 px against 3 px between frames with the same 
 - A track that finds no detection is *held*: its position follows the tips found in this
   frame (the prediction plus their mean correction), for at most ``hold_s``. It is held only
   if it was found in at least ``confirm_frames`` frames (a one-frame false detection is not
-  kept), and reported only while some tip is found: with nothing found there is nothing to
-  anchor it, the controller sees no tip and the camera holds still, as in the seed; the
-  track waits where it was, within ``hold_s``, for the tips to come back.
+  kept), and reported only while some other track is continued in this frame: with none
+  there is nothing to anchor it (with no tip found at all, the controller sees no tip and
+  the camera holds still, as in the seed); the track waits where it was, within ``hold_s``,
+  for the tips to come back.
 
 ``hold_s = 0`` and ``merge_px = 0`` give the seed's behaviour exactly (only this frame's tips,
 as found).
@@ -116,6 +117,11 @@ class TrackedTips:
     @property
     def count(self) -> int:
         return len(self.uv)
+
+    @property
+    def found_uv(self) -> np.ndarray:
+        """The tips found in this frame, duplicates merged (px), (count - held, 2)."""
+        return self.uv[:len(self.uv) - self.held]
 
     @property
     def held_uv(self) -> np.ndarray:
