@@ -7,7 +7,7 @@ from typer.testing import CliRunner
 from render_testkit import ivd
 from scopepilot.cli import app
 from scopepilot.render.perception import PerceivedTips
-from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception, match_tips
+from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception
 
 
 def _short(sc, duration):
@@ -53,12 +53,6 @@ def test_lens_holds_still_without_detection_and_latency_delays_the_reaction():
     assert ts["held"][before].all() and not ts["held"][~before].any()
     assert np.ptp(p[before], axis=0).max() < 1e-9  # not a micrometre of motion while blind
     assert np.linalg.norm(p[-1] - p[0]) > 1e-3  # then it moves towards the tip
-
-
-def test_match_tips_is_greedy_and_gated():
-    true = np.array([[100.0, 100.0], [200.0, 200.0]])
-    found = np.array([[203.0, 204.0], [400.0, 400.0], [101.0, 100.0]])
-    assert match_tips(true, found, 10.0) == [(0, 2, 1.0), (1, 0, 5.0)]
 
 
 def test_cli_vision_rejects_unknown_perception(tmp_path):

@@ -128,6 +128,9 @@ def test_greedy_match_pairs_nearest_first_once_each():
     b = np.array([[9.0, 0.0], [1.0, 0.0], [50.0, 0.0]])
     assert greedy_match(a, b, 5.0) == [(0, 1, 1.0), (1, 0, 1.0)]
     assert greedy_match(a, b[2:], 5.0) == []
+    true = np.array([[100.0, 100.0], [200.0, 200.0]])  # as the vision loop scores true tips
+    found = np.array([[203.0, 204.0], [400.0, 400.0], [101.0, 100.0]])
+    assert greedy_match(true, found, 10.0) == [(0, 2, 1.0), (1, 0, 5.0)]
 
 
 @pytest.mark.parametrize("uv, conf, t, message", [

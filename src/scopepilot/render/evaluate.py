@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from scopepilot.vision.tip_tracks import greedy_match as match_tips
 from scopepilot.vision.algorithm_b import AlgorithmBConfig
+from scopepilot.vision.tip_tracks import greedy_match
 
 
 def evaluate_tips(dataset: str | Path, model_path: str | Path | None = None, split: str = "val",
@@ -63,10 +63,10 @@ def evaluate_tips(dataset: str | Path, model_path: str | Path | None = None, spl
         true = np.array([t["uv_px"] for t in meta["tips"] if t["visibility"] == 2 and t["box_px"]], float)
         true = true.reshape(-1, 2)
         visible += len(true)
-        errors += [e for _, _, e in match_tips(true, found, match_px)]
+        errors += [e for _, _, e in greedy_match(true, found, match_px)]
         cen = np.array([t["centroid_px"] for t in meta["tips"] if t["visibility"] == 2 and t.get("centroid_px")],
                        float).reshape(-1, 2)
-        centroid_errors += [e for _, _, e in match_tips(cen, found, match_px)]
+        centroid_errors += [e for _, _, e in greedy_match(cen, found, match_px)]
         frames += 1
     if frames == 0:
         raise FileNotFoundError(f"{root}: split {split!r} has no frames")

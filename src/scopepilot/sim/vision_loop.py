@@ -14,12 +14,12 @@ depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected t
 the controller (``cam_p`` is ``None``: the space-vector law then works from bearings),
 carried between frames by :class:`~scopepilot.vision.tip_tracks.TipTracks` (a missed tip is
 held ``tracks.hold_s``; the time series counts ``detections``, the tips found after merging
-duplicates, and ``tips_held`` apart). The
-tracking metrics use the true tips, as in the geometric run, so the two compare; the vision
-metrics add ``detection_recall`` (visible true tips matched by a detection within
-``match_px``), ``tip_error_median_px`` (matched detection to true tip),
-``barycenter_error_median_px`` (to the centroid of the tip's rendered jaws, what Algorithm B
-estimates; see :mod:`scopepilot.render.evaluate`) and ``perception_latency_ms``.
+duplicates, and ``tips_held`` apart). The tracking metrics use the true tips, as in the
+geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
+true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
+detection to true tip), ``barycenter_error_median_px`` (to the centroid of the tip's
+rendered jaws, what Algorithm B estimates; see :mod:`scopepilot.render.evaluate`) and
+``perception_latency_ms``.
 """
 
 from __future__ import annotations
@@ -40,8 +40,7 @@ from scopepilot.render.renderer import EndoscopeRenderer
 from scopepilot.render.scene import EndoscopeScene, SceneConfig
 from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult, new_timeseries, record_step
 from scopepilot.sim.scenario import Scenario
-from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, TrackedTips
-from scopepilot.vision.tip_tracks import greedy_match as match_tips  # true tips ↔ detections, for scoring
+from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, TrackedTips, greedy_match
 
 
 @dataclass(frozen=True)
@@ -93,7 +92,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         ``frame_hook(t, frame, perceived, tracked, true_uv, v_track_cam, held)`` for every
         rendered frame (e.g. the annotated video); ``perceived`` are the frame's detections,
         ``tracked`` (:class:`~scopepilot.vision.tip_tracks.TrackedTips`) what the controller will
-        see from it, ``true_uv`` the projected true tips (NaN behind the lens), ``v_track_cam`` and ``held`` describe the last command.
+        see from it, ``true_uv`` the projected true tips (NaN behind the lens); ``v_track_cam``
+        and ``held`` describe the last command.
         Its time is reported as ``recorder_s`` and left out of ``realtime_factor``: a
         recorder is not part of the loop a robot would run.
     """
@@ -171,9 +171,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                             vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
                             keypoints = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
                             visible_true += len(vis)
-                            matched_errors += [e for _, _, e in match_tips(keypoints, perceived.uv, vc.match_px)]
+                            matched_errors += [e for _, _, e in greedy_match(keypoints, perceived.uv, vc.match_px)]
                             centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
-                            centroid_errors += [e for _, _, e in match_tips(centroids, perceived.uv, vc.match_px)]
+                            centroid_errors += [e for _, _, e in greedy_match(centroids, perceived.uv, vc.match_px)]
                             evaluated += 1
                         tracked = tracks.update(t, perceived.uv, perceived.confidence)
                         pending.append((t + vc.latency, tracked))

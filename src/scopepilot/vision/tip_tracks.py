@@ -16,8 +16,8 @@ point's image path (median jump 21 px against 3 px between frames with the same 
   the last frame, so that a fast pan does not break the association.
 - A detection continues the nearest predicted track within ``gate_px`` (greedy, nearest
   first); one that continues no track starts a track.
-- A track that finds no detection is *held*: its position follows the tips found in this
-  frame (the prediction plus their mean correction), for at most ``hold_s``. It is held only
+- A track that finds no detection is *held*: it moves with the tips found in this frame
+  (their mean shift since the last frame), for at most ``hold_s``. It is held only
   if it was found in at least ``confirm_frames`` frames (a one-frame false detection is not
   kept), and reported only while some other track is continued in this frame: with none
   there is nothing to anchor it (with no tip found at all, the controller sees no tip and
@@ -139,11 +139,7 @@ class TipTracks:
 
     def __init__(self, config: TipTrackConfig | None = None) -> None:
         self.config = config or TipTrackConfig()
-        self._uv = np.zeros((0, 2))
-        self._conf = np.zeros(0)
-        self._seen = np.zeros(0)  # time each track was last found (s)
-        self._hits = np.zeros(0, dtype=int)  # frames each track was found in
-        self._shift = np.zeros(2)  # the common image motion of the tips over the last frame (px)
+        self.reset()
 
     def update(self, t: float, uv: np.ndarray, confidence: np.ndarray) -> TrackedTips:
         """Take the tips found in the frame taken at ``t`` (s); return the tips to track.
@@ -166,29 +162,30 @@ class TipTracks:
         if cfg.merge_px > 0.0 and len(uv) > 1:
             keep = merge_duplicates(uv, confidence, cfg.merge_px)
             uv, confidence = uv[keep], confidence[keep]
-        predicted = self._uv + self._shift
-        found = np.zeros(len(predicted), dtype=bool)
-        continued = np.zeros(len(uv), dtype=bool)
-        pairs = greedy_match(predicted, uv, cfg.gate_px)
-        for i, j, _ in pairs:
-            found[i] = continued[j] = True
-        moved = [uv[j] - self._uv[i] for i, j, _ in pairs]
-        correction = np.mean([uv[j] - predicted[i] for i, j, _ in pairs], axis=0) if pairs else np.zeros(2)
-        self._shift = np.mean(moved, axis=0) if moved else np.zeros(2)
+        pairs = greedy_match(self._uv + self._shift, uv, cfg.gate_px)
+        idx = np.array([i for i, _, _ in pairs], dtype=int)
+        jdx = np.array([j for _, j, _ in pairs], dtype=int)
+        found = np.zeros(len(self._uv), dtype=bool)
+        found[idx] = True
+        new = np.ones(len(uv), dtype=bool)
+        new[jdx] = False
+        # the common motion of this frame; none when no track continues (the kept ones then
+        # stay where they were: with nothing found the camera holds still)
+        self._shift = (uv[jdx] - self._uv[idx]).mean(axis=0) if pairs else np.zeros(2)
         kept = ~found & (self._hits >= cfg.confirm_frames) & (t - self._seen <= cfg.hold_s + 1e-9)
-        idx = [i for i, _, _ in pairs]
-        jdx = [j for _, j, _ in pairs]
-        new = ~continued
-        # with nothing found the kept tracks stay where they were (the camera holds still then)
-        kept_uv = predicted[kept] + correction if pairs else self._uv[kept]
-        self._uv = np.vstack([uv[jdx], uv[new], kept_uv])
+        n_new = int(new.sum())
+        self._uv = np.vstack([uv[jdx], uv[new], self._uv[kept] + self._shift])
         self._conf = np.concatenate([confidence[jdx], confidence[new], self._conf[kept]])
-        self._seen = np.concatenate([np.full(len(pairs) + int(new.sum()), float(t)), self._seen[kept]])
-        self._hits = np.concatenate([self._hits[idx] + 1, np.ones(int(new.sum()), dtype=int), self._hits[kept]])
+        self._seen = np.concatenate([np.full(len(pairs) + n_new, float(t)), self._seen[kept]])
+        self._hits = np.concatenate([self._hits[idx] + 1, np.ones(n_new, dtype=int), self._hits[kept]])
         n_held = int(kept.sum()) if pairs else 0
-        n_out = len(pairs) + int(new.sum()) + n_held
+        n_out = len(pairs) + n_new + n_held
         return TrackedTips(self._uv[:n_out].copy(), self._conf[:n_out].copy(), held=n_held)
 
     def reset(self) -> None:
         """Forget every track (a new video, a cut)."""
-        self.__init__(self.config)
+        self._uv = np.zeros((0, 2))
+        self._conf = np.zeros(0)
+        self._seen = np.zeros(0)  # time each track was last found (s)
+        self._hits = np.zeros(0, dtype=int)  # frames each track was found in
+        self._shift = np.zeros(2)  # the common image motion of the tips over the last frame (px)
