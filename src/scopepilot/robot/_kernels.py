@@ -184,8 +184,11 @@ def ik_branches(dh, qlim, T, q_near):
         for i5 in range(2):
             sign = 1.0 if i5 == 0 else -1.0
             t5 = math.atan2(sign * s5_abs, c5)
-            if s5_abs < 1e-10:
-                t6 = q_near[5] + dh[3, 5]  # wrist singular: θ6 free, keep the current one
+            # wrist singular: θ6 free, keep the current one. Below |s5| ≈ 1e-9 the atan2 below
+            # reads θ6 from rounding noise (≈ 2e-16 / |s5| rad: 2e-6 rad at |s5| = 1e-10), enough
+            # to push the elbow's c3 past its slack; keeping θ6 costs at most 2·|s5| rad there.
+            if s5_abs < 1e-9:
+                t6 = q_near[5] + dh[3, 5]
             else:
                 t6 = math.atan2(-sign * r1, sign * r0)
             _inv_link(dh[0, 4], dh[1, 4], dh[2, 4], t5, Ainv5)
