@@ -154,3 +154,7 @@ def test_bad_config_is_named():
         TipTrackConfig(merge_px=50.0, gate_px=40.0)
     with pytest.raises(ValueError, match="tracks.confirm_frames"):
         TipTrackConfig(confirm_frames=0)
+    with pytest.raises(ValueError, match="tracks.confirm_frames: must be a whole number"):
+        TipTrackConfig(confirm_frames=2.5)
+    with pytest.raises(ValueError, match="tracks.gate_px: must be a number, got '40'"):
+        TipTrackConfig(gate_px="40")  # a quoted YAML value

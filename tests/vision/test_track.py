@@ -262,3 +262,99 @@ def test_unwritable_output_video_is_a_clear_error_and_keeps_rows(tmp_path, video
     res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tips), "--out", str(blocker / "a.mp4")])
     assert res.exit_code == 1 and "rows so far" in _text(res)
     assert len(_rows(tips)) >= 1
+
+
+class _ScriptedPipeline:
+    """A pipeline whose detector finds the given tips, frame after frame (Eq. 14 as shipped)."""
+
+    def __init__(self, script):
+        from scopepilot.vision.pipeline import PerceptionConfig
+
+        self.script = iter(script)
+        self.config = PerceptionConfig()
+
+    def process(self, image):
+        from scopepilot.vision.algorithm_b import TipEstimate
+        from scopepilot.vision.detection import Detection
+        from scopepilot.vision.fusion import fuse
+        from scopepilot.vision.pipeline import FrameResult
+
+        tips = [TipEstimate(Detection(u, v, 30, 30, c, 0, "grasper"), u, v, False, 200.0) for u, v, c in next(self.script)]
+        return FrameResult([t.detection for t in tips], tips, fuse(tips, self.config.fusion))
+
+
+def _scripted_run(tmp_path, script, tracks, mode="fused"):
+    from scopepilot.vision.tip_tracks import TipTracks  # noqa: F401  (the type of `tracks`)
+
+    folder = tmp_path / "imgs"
+    folder.mkdir(exist_ok=True)
+    for i in range(len(script)):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), np.full((480, 640, 3), 90, np.uint8))
+    out = tmp_path / f"t{len(list(tmp_path.glob('*.csv')))}.csv"
+    params = SpaceVectorParams(profile={"kind": "linear", "r_px": 10, "R_px": 400, "v_max": 0.05})
+    summary = run_track(open_source(str(folder), fps=30.0), _ScriptedPipeline(script), out, None, params,
+                        math.radians(70), mode, tracks=tracks)
+    rows = _rows(out)
+    return summary, {int(r["frame"]): r for r in rows}
+
+
+# two tips, then the second missed for two frames (0.067 s < hold_s), then both again
+_BOTH = [(200.0, 200.0, 0.9), (400.0, 300.0, 0.6)]
+_MISSED = [_BOTH] * 3 + [[_BOTH[0]]] * 2 + [_BOTH]
+
+
+def test_a_missed_tip_is_held_in_the_tracking_point_and_marked_in_the_csv(tmp_path):
+    from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
+
+    both_u = (0.9 * 200 + 0.6 * 400) / 1.5
+    both_v = (0.9 * 200 + 0.6 * 300) / 1.5
+    summary, held = _scripted_run(tmp_path, _MISSED, TipTracks(TipTrackConfig(hold_s=0.3)))
+    _, seed = _scripted_run(tmp_path, _MISSED, None)
+    for f in (3, 4):
+        # the seed's point jumps onto the one tip found; the held tip keeps it between both
+        assert float(seed[f]["track_u_px"]) == pytest.approx(200.0, abs=1e-3) and seed[f]["n_held"] == "0"
+        assert float(held[f]["track_u_px"]) == pytest.approx(both_u, abs=1e-3)
+        assert float(held[f]["track_v_px"]) == pytest.approx(both_v, abs=1e-3)
+        assert held[f]["n_held"] == "1" and held[f]["n_tips"] == "1"  # rows stay the detections
+        d = math.hypot(both_u - 320, both_v - 240)
+        assert float(held[f]["cmd_speed_m_s"]) == pytest.approx(0.05 * (d - 10) / 390, abs=1e-6)
+    for f in (0, 1, 2, 5):
+        assert float(held[f]["track_u_px"]) == pytest.approx(both_u, abs=1e-3) and held[f]["n_held"] == "0"
+    assert summary.frames_with_held == 2
+
+
+def test_no_hold_and_no_merge_is_the_seed_and_a_long_miss_is_dropped(tmp_path):
+    from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
+
+    long_miss = [_BOTH] * 3 + [[_BOTH[0]]] * 12
+    _, seed = _scripted_run(tmp_path, long_miss, None, mode="tips")
+    _, off = _scripted_run(tmp_path, long_miss, TipTracks(TipTrackConfig(hold_s=0.0, merge_px=0.0)), mode="tips")
+    _, held = _scripted_run(tmp_path, long_miss, TipTracks(TipTrackConfig(hold_s=0.2)), mode="tips")
+    cols = ("track_u_px", "track_v_px", "cmd_dir_x", "cmd_dir_y", "cmd_dir_z", "cmd_speed_m_s")
+    for f in seed:
+        assert all(float(off[f][c]) == pytest.approx(float(seed[f][c]), abs=1e-6) for c in cols)
+    # held for 0.2 s (6 frames at 30 Hz after the last sighting at frame 2), then dropped
+    assert [int(held[f]["n_held"]) for f in range(3, 15)] == [1] * 6 + [0] * 6
+    assert float(held[14]["track_u_px"]) == pytest.approx(200.0, abs=1e-3)
+
+
+def test_a_tip_found_twice_counts_once(tmp_path):
+    from scopepilot.vision.tip_tracks import TipTracks
+
+    twice = [[(200.0, 200.0, 0.9), (206.0, 203.0, 0.5), (400.0, 300.0, 0.9)]]  # one tip boxed blade by blade
+    _, seed = _scripted_run(tmp_path, twice, None)
+    _, merged = _scripted_run(tmp_path, twice, TipTracks())
+    assert float(merged[0]["track_u_px"]) == pytest.approx(300.0, abs=1e-3)  # the two tips, equally weighted
+    assert float(seed[0]["track_u_px"]) == pytest.approx((0.9 * 200 + 0.5 * 206 + 0.9 * 400) / 2.3, abs=1e-3)
+
+
+def test_invalid_tracks_config_is_a_clear_error(tmp_path, video):
+    cfg = tmp_path / "c.yaml"
+    for text, msg in (("tracks: {hold: 0.2}\n", "unknown key(s) ['hold']"),
+                      ("tracks: {merge_px: 50}\n", "tracks.merge_px: must be in [0, gate_px"),
+                      ("tracks: {hold_s: fast}\n", "tracks.hold_s")):
+        cfg.write_text(text)
+        res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
+        assert res.exit_code == 2 and msg in _text(res), (text, res.output)
+    res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tmp_path / "t.csv"), "--hold", "9"])
+    assert res.exit_code == 2 and "tracks.hold_s: must be in [0, 5] s" in _text(res)

@@ -18,6 +18,13 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     det = OnnxDetector(out / "best.onnx")
     assert det.input_hw == (64, 96) and list(det.class_names) == ["grasper", "scissors"]
     assert "mAP50" in res.output
+    import os
+
+    import torch
+
+    threads_before = torch.get_num_threads()
+    # every core trains (Ultralytics alone would take one fewer: 1 of 2 on the CI machine)
+    assert torch.get_num_threads() == os.cpu_count()
     # a .pt model continues from its weights: AdamW at the fine-tuning rate, no warm-up
     import yaml
 
@@ -27,12 +34,13 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     assert first["optimizer"] == "auto" and first["warmup_epochs"] > 0
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--model", str(out / "weights" / "best.pt"),
                                    "--epochs", "1", "--imgsz", "64", "--export-imgsz", "64,96", "--batch", "4",
-                                   "--workers", "0", "--out", str(tmp_path / "run2")])
+                                   "--workers", "0", "--threads", "1", "--out", str(tmp_path / "run2")])
     assert res.exit_code == 0, res.output
+    assert torch.get_num_threads() == 1
+    torch.set_num_threads(threads_before)
     cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())
     assert cont["optimizer"] == "AdamW" and cont["lr0"] == FINETUNE_LR0 and cont["warmup_epochs"] == 0
     # ...and really starts from them (Ultralytics drops a .pt's weights unless pretrained is true)
-    import torch
     from ultralytics.nn.tasks import DetectionModel
 
     def flat(state):  # the convolution kernels (BatchNorm statistics move fast in any run)

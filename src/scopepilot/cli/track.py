@@ -21,7 +21,10 @@ console = Console(stderr=True)
     help=(
         "Run seed 000's tip localization (YOLO tip regions → Algorithm B barycenters → Eq. 14 "
         "tracking point) on INPUT and compute, in open loop, the lens velocity the space-vector "
-        "law would command. INPUT is a video file, a folder of images, or a camera index (0, 1, …). "
+        "law would command. Tips are carried between frames as in `simulate --vision`: a tip the "
+        "detector misses is held up to --hold seconds, moving with the tips still found, and a tip "
+        "found twice (one box per open blade) counts once; --hold 0 with tracks.merge_px 0 in "
+        "--config treats each frame alone, as the seed. INPUT is a video file, a folder of images, or a camera index (0, 1, …). "
         "Writes an annotated video (ROIs, tip barycenters, tracking point, r and R circles, commanded "
         "direction and speed) and a long-format CSV: one row per tip per frame, an empty frame as "
         "one row with n_tips=0. Rows are flushed as they are computed, so an abort keeps them."
@@ -32,7 +35,8 @@ def track(
     model: Optional[Path] = typer.Option(None, "--model", "-m", help="ONNX detector (Ultralytics export); default: the shipped model."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Annotated video (.mp4). Omit to skip drawing."),
     csv: Path = typer.Option(Path("tips.csv"), "--csv", help="Per-frame CSV output."),
-    config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion) and 'space_vector' (profile, weighting) sections."),
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion), 'space_vector' (profile, weighting) and 'tracks' (hold_s, gate_px, confirm_frames, merge_px) sections."),
+    hold: Optional[float] = typer.Option(None, "--hold", help="Seconds a tip the detector misses is held (0: only each frame's tips); default: tracks.hold_s of --config, else 0.3."),
     conf: float = typer.Option(0.25, "--conf", min=0.0, max=1.0, help="Detector confidence threshold."),
     otsu: bool = typer.Option(False, "--otsu", help="Algorithm B with an automatic (Otsu) threshold instead of [tr_min, tr_max]."),
     hfov_deg: float = typer.Option(70.0, "--hfov", help="Horizontal field of view of the camera (degrees)."),
@@ -49,6 +53,7 @@ def track(
     from scopepilot.control.space_vector import SpaceVectorParams
     from scopepilot.vision import ModelLoadError, PerceptionConfig, TipPipeline, load_detector
     from scopepilot.vision.sources import SourceError, open_source
+    from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
     from scopepilot.vision.tracker import run_track
 
     if mode not in ("fused", "tips"):
@@ -67,6 +72,13 @@ def track(
         if overrides:
             profile = type(sv.profile).model_validate({**sv.profile.model_dump(), **overrides})
             sv = sv.model_copy(update={"profile": profile})
+        track_cfg = cfg_data.get("tracks", {}) or {}
+        if not isinstance(track_cfg, dict):
+            raise ValueError(f"tracks: must be a mapping of hold_s, gate_px, confirm_frames, merge_px, got {track_cfg!r}")
+        unknown = sorted(set(track_cfg) - {"hold_s", "gate_px", "confirm_frames", "merge_px"})
+        if unknown:
+            raise ValueError(f"tracks: unknown key(s) {unknown}; the keys are hold_s, gate_px, confirm_frames, merge_px")
+        tracks = TipTracks(TipTrackConfig(**{**track_cfg, **({"hold_s": hold} if hold is not None else {})}))
     except ValueError as exc:
         console.print(f"[red]error:[/red] invalid parameters: {exc}")
         raise typer.Exit(2) from exc
@@ -83,7 +95,7 @@ def track(
         task = progress.add_task("frames", total=source.n_frames)
         try:
             summary = run_track(source, pipeline, csv, out, sv, math.radians(hfov_deg), mode,  # type: ignore[arg-type]
-                                on_frame=lambda i: progress.advance(task))
+                                on_frame=lambda i: progress.advance(task), tracks=tracks)
         except KeyboardInterrupt:
             console.print(f"[yellow]interrupted[/yellow]: rows so far are in {csv}")
             raise typer.Exit(130)
@@ -91,6 +103,7 @@ def track(
             console.print(f"[red]error:[/red] {exc}; rows so far are in {csv}")
             raise typer.Exit(1) from exc
     console.print(
-        f"{summary.frames} frames ({summary.frames_with_tips} with tips, {summary.bad_frames} unreadable) "
+        f"{summary.frames} frames ({summary.frames_with_tips} with tips, {summary.frames_with_held} with a tip held, "
+        f"{summary.bad_frames} unreadable) "
         f"in {summary.wall_s:.1f} s = {summary.fps:.1f} frames/s → {csv}" + (f", {out}" if out else "")
     )

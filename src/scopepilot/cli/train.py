@@ -46,6 +46,7 @@ def train(
     workers: int = typer.Option(1, "--workers", min=0, help="Data-loader processes."),
     out: Path = typer.Option(Path("runs/train"), "--out", help="Run folder: weights/best.pt and best.onnx."),
     seed: int = typer.Option(0, "--seed"),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, help="PyTorch CPU threads; default: every core (Ultralytics alone takes one fewer)."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import resolve_model_config
     from scopepilot.vision.ultralytics_detector import train as train_model
@@ -61,7 +62,7 @@ def train(
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
         result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
-                             export_imgsz=exp, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+                             export_imgsz=exp, threads=threads, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
     m = result.metrics
     console.print(f"weights {result.weights}\nonnx    {result.onnx}")
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")

@@ -16,7 +16,8 @@ def draw_overlay(image: np.ndarray, camera: PinholeCamera, result: FrameResult |
                  command: FrameCommand | None, r_px: float, R_px: float, v_max: float, status: str = "") -> np.ndarray:
     """Draw onto ``image`` (in place) and return it.
 
-    The arrow from the principal point shows the commanded lateral direction ``(x, y)``
+    Held tips (``result.tracked``, not found in this frame) are orange crosses; the
+    tracking point (red ×) is the weighted mean of the found and held tips. The arrow from the principal point shows the commanded lateral direction ``(x, y)``
     of the lens velocity in ``{cam}`` (x right, y down, so it points where the image
     centre will move); its length is ``speed / V_max × R``.
     """
@@ -34,6 +35,9 @@ def draw_overlay(image: np.ndarray, camera: PinholeCamera, result: FrameResult |
                         cv2.FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv2.LINE_AA)
             tip_col = (0, 140, 255) if tip.low_quality else (255, 255, 0)  # orange = fallback
             cv2.circle(image, (int(round(tip.u)), int(round(tip.v))), 3, tip_col, -1, cv2.LINE_AA)
+        if result.tracked is not None:  # tips held from earlier frames (vision/tip_tracks.py)
+            for u, v in result.tracked.held_uv:
+                cv2.drawMarker(image, (int(round(u)), int(round(v))), (0, 165, 255), cv2.MARKER_CROSS, 12, 2)
         tp = result.tracking_point
         if tp is not None:
             cv2.drawMarker(image, (int(round(tp.u)), int(round(tp.v))), (0, 0, 255), cv2.MARKER_TILTED_CROSS, 14, 2)

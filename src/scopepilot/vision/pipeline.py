@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scopepilot.vision.algorithm_b import AlgorithmBConfig, TipEstimate, locate_tip
 from scopepilot.vision.detection import Detection, Detector, validate_frame
 from scopepilot.vision.fusion import FusionConfig, TrackingPoint, fuse
+from scopepilot.vision.tip_tracks import TrackedTips
 
 
 class PerceptionConfig(BaseModel):
@@ -33,11 +34,17 @@ class FrameResult:
         One barycenter per detection (same order).
     tracking_point : TrackingPoint or None
         Eq. 14 fusion; ``None`` when no tip counts (then ``v_track = 0``).
+    tracked : TrackedTips or None
+        When the frame went through tip tracks (:func:`scopepilot.vision.tracker.carry_tips`):
+        the tips the command is computed from, found in this frame then held from earlier
+        ones, with their Eq. 14 weights as confidence; ``tracking_point`` is then their
+        weighted mean. ``None``: each frame alone (the seed).
     """
 
     detections: list[Detection] = field(default_factory=list)
     tips: list[TipEstimate] = field(default_factory=list)
     tracking_point: TrackingPoint | None = None
+    tracked: TrackedTips | None = None
 
 
 class TipPipeline:

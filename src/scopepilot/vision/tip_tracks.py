@@ -94,6 +94,10 @@ class TipTrackConfig:
     merge_px: float = 15.0
 
     def __post_init__(self) -> None:
+        for name in ("hold_s", "gate_px", "merge_px", "confirm_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"tracks.{name}: must be a number, got {value!r}")
         if not (math.isfinite(self.hold_s) and 0.0 <= self.hold_s <= 5.0):
             raise ValueError(f"tracks.hold_s: must be in [0, 5] s (0 = only this frame's tips), got {self.hold_s}")
         if not (math.isfinite(self.gate_px) and self.gate_px > 0.0):
@@ -101,8 +105,8 @@ class TipTrackConfig:
         if not (math.isfinite(self.merge_px) and 0.0 <= self.merge_px < self.gate_px):
             raise ValueError(f"tracks.merge_px: must be in [0, gate_px = {self.gate_px}) px (0 = keep every detection), "
                              f"got {self.merge_px}")
-        if self.confirm_frames < 1:
-            raise ValueError(f"tracks.confirm_frames: must be ≥ 1 (frames a tip is found before it is held), "
+        if not isinstance(self.confirm_frames, (int, np.integer)) or self.confirm_frames < 1:
+            raise ValueError(f"tracks.confirm_frames: must be a whole number ≥ 1 (frames a tip is found before it is held), "
                              f"got {self.confirm_frames}")
 
 

@@ -20,7 +20,7 @@ from scopepilot.vision.pipeline import FrameResult
 COLUMNS: tuple[str, ...] = (
     "frame", "time_s", "n_tips", "tip_index", "class_id", "class_name", "confidence", "u_px", "v_px",
     "box_u_px", "box_v_px", "box_w_px", "box_h_px", "low_quality", "tip_d_px",
-    "track_u_px", "track_v_px", "track_d_px",
+    "track_u_px", "track_v_px", "track_d_px", "n_held",
     "cmd_dir_x", "cmd_dir_y", "cmd_dir_z", "cmd_speed_m_s", "status",
 )
 
@@ -80,8 +80,9 @@ class TrackCsvWriter:
         """Write the rows of one frame (``result=None``: the frame could not be processed)."""
         tips = result.tips if result is not None else []
         tp = result.tracking_point if result is not None else None
+        held = result.tracked.held if result is not None and result.tracked is not None else 0
         track = [_f(tp.u if tp else None), _f(tp.v if tp else None),
-                 _f(command.track_d_px if command and tp else None)]
+                 _f(command.track_d_px if command and tp else None), held]
         if command is not None:
             d = command.direction
             cmd = [f"{d[0]:.6f}", f"{d[1]:.6f}", f"{d[2]:.6f}", f"{command.speed:.6f}"]

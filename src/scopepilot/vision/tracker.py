@@ -1,17 +1,19 @@
 """Run the perception pipeline over a frame source with the space-vector law in open loop.
 
 This is the engine of ``scopepilot track``: it reads frames, localizes tips (detector →
-Algorithm B → Eq. 14), computes the lens velocity the camera would be commanded
-(``scopepilot.control.space_vector``), draws the overlay, and writes one CSV row per tip
-per frame, flushed as it goes. A frame that cannot be read or processed becomes an empty
-row with its reason in ``status``; nothing computed before is lost.
+Algorithm B → Eq. 14), carries them between frames (:mod:`scopepilot.vision.tip_tracks`:
+a tip the detector misses is held a moment, a tip found twice counts once, as in the
+closed loop through the rendered view), computes the lens velocity the camera would be
+commanded (``scopepilot.control.space_vector``), draws the overlay, and writes one CSV row
+per tip per frame, flushed as it goes. A frame that cannot be read or processed becomes
+an empty row with its reason in ``status``; nothing computed before is lost.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Literal
 
@@ -21,9 +23,11 @@ import numpy as np
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.control.space_vector import SpaceVectorParams, image_tracking_velocity, tracking_weights
 from scopepilot.vision.detection import FrameError
+from scopepilot.vision.fusion import TrackingPoint
 from scopepilot.vision.overlay import draw_overlay
 from scopepilot.vision.pipeline import FrameResult, TipPipeline
 from scopepilot.vision.sources import FrameSource
+from scopepilot.vision.tip_tracks import TipTracks
 from scopepilot.vision.track_csv import FrameCommand, TrackCsvWriter
 
 
@@ -33,6 +37,7 @@ class TrackSummary:
 
     frames: int = 0
     frames_with_tips: int = 0
+    frames_with_held: int = 0
     bad_frames: int = 0
     rows: int = 0
     wall_s: float = 0.0
@@ -41,6 +46,25 @@ class TrackSummary:
     @property
     def fps(self) -> float:
         return self.frames / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def carry_tips(result: FrameResult, tracks: TipTracks, t: float) -> FrameResult:
+    """Pass the frame's weighted tips through ``tracks``; Eq. 14 over the tips they return.
+
+    Only the tips Eq. 14 counts (weight > 0) enter the tracks, with their weight as
+    confidence, so that a held tip keeps the weight it had when last found, and the
+    tracking point stays ``Σ w_k s_k / Σ w_k``, now over the found and held tips. With
+    ``hold_s = 0`` and ``merge_px = 0`` the tracking point is the seed's.
+    """
+    tp = result.tracking_point
+    used = [k for k, w in enumerate(tp.weights) if w > 0] if tp is not None else []
+    uv = np.array([[result.tips[k].u, result.tips[k].v] for k in used], dtype=float).reshape(-1, 2)
+    weights = np.array([tp.weights[k] for k in used], dtype=float) if tp is not None else np.zeros(0)
+    tracked = tracks.update(t, uv, weights)
+    if tracked.count == 0:
+        return replace(result, tracking_point=None, tracked=tracked)
+    u, v = tracked.confidence @ tracked.uv / tracked.confidence.sum()
+    return replace(result, tracking_point=TrackingPoint(float(u), float(v), tp.weights), tracked=tracked)
 
 
 def command_for(result: FrameResult, camera: PinholeCamera, params: SpaceVectorParams,
@@ -75,6 +99,7 @@ def run_track(
     mode: Literal["fused", "tips"] = "fused",
     on_frame: Callable[[int], None] | None = None,
     clock: Callable[[], float] | None = None,
+    tracks: TipTracks | None = None,
 ) -> TrackSummary:
     """Process every frame of ``source``; see the module docstring.
 
@@ -93,6 +118,12 @@ def run_track(
     mode : {"fused", "tips"}
     on_frame : callable, optional
         Called with the frame index after each frame (progress bar).
+    clock : callable, optional
+        Wall clock for ``wall_s`` (default ``time.perf_counter``).
+    tracks : TipTracks, optional
+        Carries the tips between frames (:func:`carry_tips`), timed by the source's
+        ``time_s``; ``None``: each frame alone, as in the seed. An unreadable frame counts
+        as a frame with no tip found.
     """
     clock = clock or time.perf_counter
     summary = TrackSummary()
@@ -116,14 +147,20 @@ def run_track(
                     camera = PinholeCamera.from_hfov(w, h, hfov_rad) if w > 0 and h > 0 else camera
                     csv_w.principal_point = (camera.u0, camera.v0) if camera else None
                 result = pipeline.process(frame)
+                if tracks is not None:
+                    result = carry_tips(result, tracks, time_s)
                 command = command_for(result, camera, params, mode)
             except (FrameError, cv2.error) as exc:
                 summary.bad_frames += 1
                 status = f"bad_frame: {exc}".replace("\n", " ")
                 result, command = None, None
+                if tracks is not None:  # nothing was found in this frame: the tracks age
+                    tracks.update(time_s, np.zeros((0, 2)), np.zeros(0))
             csv_w.write_frame(index, time_s, result, command, status)
             if result is not None and result.tips:
                 summary.frames_with_tips += 1
+            if result is not None and result.tracked is not None and result.tracked.held:
+                summary.frames_with_held += 1
             if out_video is not None and result is not None and camera is not None:
                 if writer is None:
                     Path(out_video).parent.mkdir(parents=True, exist_ok=True)

@@ -78,6 +78,7 @@ def train(
     seed: int = 0,
     export_imgsz: Sequence[int] | int | None = None,
     on_epoch: Callable[[int, int], None] | None = None,
+    threads: int | None = None,
 ) -> TrainResult:
     """Train a detector from a model yaml (random init, offline) and export it to ONNX.
 
@@ -96,6 +97,11 @@ def train(
         4:3 frame with less padding.
     on_epoch : callable, optional
         ``on_epoch(epoch, epochs)`` after each epoch (progress bars).
+    threads : int, optional
+        PyTorch CPU threads; default every core (``os.cpu_count()``). Ultralytics would
+        take one core fewer, which on a 2-core machine halves the threads: forward and
+        backward of ``scopepilot-nano`` at batch 16, 416 px run 1.27× faster with 2 threads
+        than with 1 here (the data loading stays in the main process on a CPU).
 
     A ``.pt`` model continues training from its weights (*fine-tuning*), with
     ``FINETUNE_OPTIMIZER`` at ``FINETUNE_LR0`` and no warm-up. (Ultralytics loads the
@@ -107,6 +113,10 @@ def train(
     finetune = cfg.suffix == ".pt"
     schedule = dict(optimizer=FINETUNE_OPTIMIZER, lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
     out = Path(out_dir).resolve()
+    import ultralytics.utils.torch_utils as ul_torch  # noqa: PLC0415
+
+    # select_device() sets torch's threads from this module constant (cores - 1) for CPU training
+    ul_torch.NUM_THREADS = int(threads or os.cpu_count() or 1)
     yolo = ul.YOLO(str(cfg), task="detect")
     if on_epoch is not None:
         yolo.add_callback("on_fit_epoch_end", lambda tr: on_epoch(int(tr.epoch) + 1, int(tr.epochs)))
