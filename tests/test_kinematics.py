@@ -127,3 +127,33 @@ def test_ik_at_singularities_still_reaches_the_pose(name, q):
     assert len(branches) >= 1
     for qb in branches:
         np.testing.assert_allclose(arm.fkine(qb), T, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_ik_next_to_a_wrist_and_an_elbow_singularity_at_once(name):
+    # θ3 = 0 (elbow stretched) with |θ5| of 1e-9…1e-7: the closed form alone loses digits here
+    # (rounding noise in θ6 moved the elbow by 1e-8 m and made stretched poses look out of
+    # reach: 10 of 3600 such myCobot poses failed before the polish step, none after; this
+    # sample failed on both arms before it)
+    arm = ARMS[name]
+    rng = np.random.default_rng(7)
+    values = [0.0, -2.0, 1.0, -1.0, 2.0, 0.5]
+    checked = 0
+    for s5 in (1e-9, -1e-9, 1.5e-9, 2e-9, 3e-9, 1e-8, 1e-7):
+        for _ in range(40):
+            q = np.array([rng.choice(values) for _ in range(6)])
+            q[2], q[4] = 0.0, s5 - arm.offset[4]
+            if not arm.within_limits(q):
+                continue
+            checked += 1
+            T = arm.fkine(q)
+            branches = arm.ikine_all(T, q)
+            assert len(branches) >= 1, q
+            for qb in branches:
+                np.testing.assert_allclose(arm.fkine(qb), T, atol=1e-10, err_msg=str(q))
+            nearest = arm.ikine(T, q)
+            np.testing.assert_allclose(arm.fkine(nearest), T, atol=1e-10)
+            # the branch of q itself; a stretched elbow fixes θ3 only to second order
+            # (measured up to 2e-4 rad apart with the same pose within 1e-10)
+            assert np.max(np.abs(nearest - q)) < 1e-3
+    assert checked >= 100

@@ -148,6 +148,46 @@ def _wrap_near(q, ref, lo, hi):
 
 
 @njit(cache=True)
+def pose_error(dh, q, T):
+    """Residual [p_T − p(q); ½ Σ_c r_c(q) × r_c(T)] of the flange pose (m, rad), (6,)."""
+    F = fkine(dh, q)
+    e = np.zeros(6)
+    for r in range(3):
+        e[r] = T[r, 3] - F[r, 3]
+    for c in range(3):
+        a0, a1, a2 = F[0, c], F[1, c], F[2, c]
+        b0, b1, b2 = T[0, c], T[1, c], T[2, c]
+        e[3] += 0.5 * (a1 * b2 - a2 * b1)
+        e[4] += 0.5 * (a2 * b0 - a0 * b2)
+        e[5] += 0.5 * (a0 * b1 - a1 * b0)
+    return e
+
+
+@njit(cache=True)
+def _polish(dh, T, q):
+    """A few Gauss-Newton steps on the pose (least squares, for a rank-deficient Jacobian);
+    returns the largest residual left (m or rad). Used next to singularities only, where
+    the closed form loses digits."""
+    worst = math.inf
+    for step in range(5):
+        e = pose_error(dh, q, T)
+        worst = np.max(np.abs(e))
+        if worst < 1e-13 or step == 4:
+            break
+        dq = np.linalg.lstsq(jacobian(dh, q), e, 1e-9)[0]
+        for j in range(6):
+            q[j] += dq[j]
+    return worst
+
+
+#: |s5| below which the wrist counts as near singular, and elbow slack |c3| − 1 up to which a
+#: branch is polished (:func:`_polish`) and kept if the pose is then met within IK_TOL
+NEAR_SINGULAR = 1e-6
+ELBOW_SLACK = 1e-6
+IK_TOL = 1e-11
+
+
+@njit(cache=True)
 def ik_branches(dh, qlim, T, q_near):
     """All 8 closed-form branches for a UR-type arm; returns (sols (8, 6), valid (8,))."""
     d1 = dh[2, 0]
@@ -198,8 +238,11 @@ def ik_branches(dh, qlim, T, q_near):
             x, y = T14[0, 3], T14[1, 3]
             c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
             t234 = math.atan2(T14[1, 0], T14[0, 0])
+            # next to a wrist or elbow singularity rounding noise in θ6 or c3 moves the elbow by
+            # ~1e-8 m (a stretched elbow then looks out of reach): solve, then polish
+            near = s5_abs < NEAR_SINGULAR or abs(c3) > 1.0 - NEAR_SINGULAR
             for i3 in range(2):
-                if abs(c3) > 1.0 + 1e-7:  # a little slack for a stretched elbow
+                if abs(c3) > 1.0 + (ELBOW_SLACK if near else 1e-7):  # a little slack for a stretched elbow
                     k += 1
                     continue
                 cc3 = min(1.0, max(-1.0, c3))
@@ -213,7 +256,15 @@ def ik_branches(dh, qlim, T, q_near):
                 theta[4] = t5
                 theta[5] = t6
                 good = True
+                if near:
+                    for j in range(6):
+                        theta[j] -= dh[3, j]
+                    good = _polish(dh, T, theta) < IK_TOL
+                    for j in range(6):
+                        theta[j] += dh[3, j]
                 for j in range(6):
+                    if not good:
+                        break
                     qj = _wrap_near(theta[j] - dh[3, j], q_near[j], qlim[0, j], qlim[1, j])
                     if math.isnan(qj):
                         good = False

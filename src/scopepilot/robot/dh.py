@@ -98,7 +98,9 @@ class DHRobot:
         inverse is closed form: two shoulder, two wrist and two elbow choices. Each branch
         is returned once, its joint angles wrapped (±2π) to the value inside the limits
         nearest ``q_near`` (zero when not given). At a wrist singularity (θ5 = 0) joint 6
-        is taken from ``q_near``. An unreachable pose gives an empty array.
+        is taken from ``q_near``. Next to a wrist or elbow singularity (|sin θ5| or
+        1 − |cos θ3| below 1e-6), where the closed form loses digits, each branch is polished
+        by Gauss-Newton steps and kept only if it then meets the pose within 1e-11. An unreachable pose gives an empty array.
         """
         q_near = np.zeros(6) if q_near is None else np.asarray(q_near, dtype=float)
         sols, ok = _kernels.ik_branches(self.dh_table, self.qlim, np.asarray(base_T_flange, dtype=float), q_near)
