@@ -97,3 +97,33 @@ def test_user_file_round_trip(tmp_path):
     path = tmp_path / "mine.yaml"
     path.write_text(yaml.safe_dump(scenario_dict(name="mine")))
     assert load_scenario(path).name == "mine"
+
+
+def test_the_detector_held_out_scene_is_far_from_every_training_scene():
+    # the shipped detector is scored on HO-3 as "scenario settings not used in training"
+    # (make eval-detector). The renderer places the lens, the trocars and the tissue patch
+    # relative to the RCM, so that is the geometry that must differ: the tissue depth under
+    # the RCM and each instrument's mean tip offset from it, against every training scene
+    # (the model card's F2, IV-A, IV-B, IV-D, IV-E and benchmarks/scenarios/train/)
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks" / "scenarios"
+    training = [builtin_scenario(n) for n in ("F2", "IV-A", "IV-B", "IV-D", "IV-E")]
+    training += [load_scenario(p) for p in sorted((root / "train").glob("*.yaml"))]
+    assert [s.name for s in training[5:]] == ["TR-1", "TR-2", "TR-3"]
+    t = np.linspace(0.0, 10.0, 201)
+
+    def under_rcm(sc):
+        tips = np.array([i.trajectory.positions(t).mean(axis=0) for i in sc.instruments]) - sc.rcm
+        return sc.rcm[2] - sc.tissue.point[2], tips
+
+    depth, tips = under_rcm(load_scenario(root / "HO-3.yaml"))
+    for tr in training:
+        d, p = under_rcm(tr)
+        assert abs(d - depth) >= 0.03, (tr.name, d, depth)
+        gap = np.linalg.norm(p[:, None] - tips[None], axis=-1).min()
+        assert gap >= 0.03, (tr.name, gap)
+    # HO-2, the earlier held-out scene, is not held out in this sense: IV-D is within 9 mm
+    d, p = under_rcm(load_scenario(root / "HO-2.yaml"))
+    d4, p4 = under_rcm(builtin_scenario("IV-D"))
+    assert abs(d - d4) < 0.01 and np.linalg.norm(p[:, None] - p4[None], axis=-1).min() < 0.01

@@ -56,3 +56,58 @@ def test_eval_refuses_a_folder_that_is_not_a_rendered_dataset(tmp_path):
     res = CliRunner().invoke(app, ["dataset", "eval", "--data", str(tmp_path)])
     assert res.exit_code == 2
     assert "no meta/*.json" in " ".join(res.output.split())  # rich wraps long lines
+
+
+def test_geometry_randomization_stays_in_its_bounds_and_is_off_by_default():
+    import math
+
+    import mujoco
+
+    from scopepilot.render.dataset import VARY_GEOMETRY, sample_geometry
+    from scopepilot.render.scene import EndoscopeScene
+
+    sc = ivd()
+    scene = EndoscopeScene(sc)
+    trocars = np.array([ins.base_p_trocar for ins in scene.instruments])
+    rcm = np.asarray(sc.rcm)
+    # off: nothing moves and nothing is drawn, so a data set without it is the one it always was
+    rng = np.random.default_rng(1)
+    before = rng.bit_generator.state
+    shift, same = sample_geometry(sc, DatasetConfig(), trocars, rng)
+    assert not shift.any() and same is trocars and rng.bit_generator.state == before
+    cfg = DatasetConfig(**VARY_GEOMETRY)
+    lateral, spins, scales = [], [], []
+    for k in range(400):
+        shift, moved = sample_geometry(sc, cfg, trocars, np.random.default_rng(k))
+        lateral.append(math.hypot(shift[0], shift[1]))
+        assert abs(shift[2]) <= 0.03
+        assert np.allclose(moved[:, 2], trocars[:, 2])  # still on the abdominal wall
+        a0 = np.arctan2(*(trocars - rcm)[:, 1::-1].T)
+        a1 = np.arctan2(*(moved - rcm)[:, 1::-1].T)
+        turn = np.angle(np.exp(1j * (a1 - a0)))
+        assert np.allclose(turn, turn[0])  # the fan turns as a whole
+        spins.append(abs(turn[0]))
+        scales += list(np.linalg.norm((moved - rcm)[:, :2], axis=1) / np.linalg.norm((trocars - rcm)[:, :2], axis=1))
+    assert max(lateral) <= 0.04 and max(lateral) > 0.038  # the whole disc is used
+    assert max(spins) <= math.radians(60) + 1e-12 and max(spins) > math.radians(55)
+    assert 0.7 - 1e-12 <= min(scales) < 0.72 and 1.28 < max(scales) <= 1.3 + 1e-12
+    # the scene puts each shaft on the line from its tip to the trocar it is given
+    tips = np.array([i.trajectory.positions(np.zeros(1))[0] for i in sc.instruments])
+    scene.pose(np.eye(4), tips, 0.0, base_p_trocars=moved)
+    for ins, mid in zip(scene.instruments, scene._inst_mocap):
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, scene.data.mocap_quat[mid])
+        axis = moved[ins.index] - tips[ins.index]
+        assert np.allclose(R.reshape(3, 3)[:, 2], axis / np.linalg.norm(axis), atol=1e-9)
+
+
+def test_vary_geometry_renders_its_own_deterministic_data_set(tmp_path):
+    runner = CliRunner()
+    args = ["dataset", "render", "--scenario", "IV-D", "--frames", "3", "--seed", "5"]
+    for name, extra in (("a", ["--vary-geometry"]), ("b", ["--vary-geometry"]), ("c", [])):
+        res = runner.invoke(app, args + extra + ["--out", str(tmp_path / name)])
+        assert res.exit_code == 0, res.output
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    assert _digest(tmp_path / "a") != _digest(tmp_path / "c")
+    meta = json.loads((tmp_path / "a" / "dataset.json").read_text())["config"]
+    assert meta["tip_shift"] == [0.04, 0.03] and meta["trocar_spin_deg"] == 60.0

@@ -26,7 +26,9 @@ colour, depth and segmentation. Labels come from the segmentation and depth: a t
 train` reads) and the tip keypoint with its visibility in keypoints/ (YOLO-pose format:
 0 outside the image, 1 hidden by tissue or an instrument, 2 visible). --randomize varies
 textures, lights, colours and the optical effects (defocus, glints, smoke, noise, motion
-blur) for training. The same --seed gives the same data set. Writes data.yaml, a
+blur) for training; --vary-geometry also moves the instruments and their trocars relative
+to the scope, so that one scenario shows them at many places and angles. The same --seed
+gives the same data set. Writes data.yaml, a
 train/val split, meta/*.json (every tip) and preview.png (a mosaic of the first frames).
 
 Give --scenario several times to mix scenarios in one data set: each renders --frames
@@ -43,15 +45,21 @@ def render(
     randomize: bool = typer.Option(True, "--randomize/--no-randomize",
                                    help="Domain randomization and random optical effects."),
     texture_seed: int = typer.Option(0, help="Tissue texture seed of the base scene (before randomization)."),
+    vary_geometry: bool = typer.Option(False, "--vary-geometry/--scenario-geometry",
+                                       help="Geometry randomization for training: per frame, every tip moved together "
+                                            "by up to 40 mm sideways and 30 mm up or down, the instruments' trocars "
+                                            "turned up to 60° about the RCM and moved 30 % in or out."),
 ) -> None:
-    from scopepilot.render.dataset import DatasetConfig, render_dataset
+    from scopepilot.render.dataset import VARY_GEOMETRY, DatasetConfig, render_dataset
     from scopepilot.render.scene import SceneConfig
     from scopepilot.sim.scenario import ScenarioError, builtin_scenario, load_scenario
 
     try:
         scenarios = [load_scenario(scenario_file)] if scenario_file is not None else [builtin_scenario(n) for n in scenario]
+        geometry = VARY_GEOMETRY if vary_geometry else {}
         cfgs = [DatasetConfig(frames=frames, seed=seed + k, val_fraction=val_fraction, randomize=randomize,
-                              scene=SceneConfig(texture_seed=texture_seed + k)) for k in range(len(scenarios))]
+                              scene=SceneConfig(texture_seed=texture_seed + k), **geometry)
+                for k in range(len(scenarios))]
     except (ScenarioError, ValueError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)

@@ -19,6 +19,12 @@ Viewpoints: the lens is placed on a ray from the RCM within ``tilt_deg`` of the 
 to the instruments' mean tip, at an insertion drawn from ``insertion``, with a roll within
 ``roll_deg`` of the scenario's ψ_ref; the instruments are at a random time of their
 trajectories plus a random offset of up to ``tip_jitter`` (kept above the tissue).
+
+Geometry randomization (off by default; ``--vary-geometry``, :data:`VARY_GEOMETRY`): every
+tip of a frame moved together by up to ``tip_shift`` (sideways, up or down), and the trocars
+turned about the RCM by up to ``trocar_spin_deg`` and moved in or out by up to
+``trocar_radius_jitter``, so that one scenario shows the instruments at many places and
+angles relative to the scope, not only where its trajectories put them.
 """
 
 from __future__ import annotations
@@ -51,6 +57,13 @@ class DatasetConfig(BaseModel):
     insertion: tuple[float, float] = (0.06, 0.12)
     roll_deg: float = Field(30.0, ge=0.0, le=180.0)
     tip_jitter: float = Field(0.012, ge=0.0)
+    tip_shift: tuple[float, float] = Field(
+        (0.0, 0.0), description="geometry randomization: every tip moved together by up to [0] m sideways "
+                                "and [1] m up or down (kept above the tissue); (0, 0) = the scenario's places")
+    trocar_spin_deg: float = Field(0.0, ge=0.0, le=180.0, description="geometry randomization: the trocar "
+                                   "fan turned about the vertical through the RCM by up to this angle")
+    trocar_radius_jitter: float = Field(0.0, ge=0.0, lt=1.0, description="geometry randomization: each "
+                                        "trocar's distance from the RCM scaled by 1 ± up to this fraction")
     randomize: bool = True
     randomize_every: int = Field(8, ge=1, description="frames between new textures and lights")
     jpeg_quality: int = Field(92, ge=50, le=100)
@@ -58,11 +71,46 @@ class DatasetConfig(BaseModel):
     scene: SceneConfig = Field(default_factory=SceneConfig)
 
 
-def sample_view(scenario: Scenario, cfg: DatasetConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
-    """A random lens pose ``base_T_cam``, tip positions ``(N, 3)`` (m) and trajectory time (s)."""
+#: ``--vary-geometry`` of ``scopepilot dataset render``: chosen from what a laparoscopic
+#: set-up varies (where the instruments work relative to the scope's trocar, where their
+#: own trocars are), not from any validation scene
+VARY_GEOMETRY = dict(tip_shift=(0.04, 0.03), trocar_spin_deg=60.0, trocar_radius_jitter=0.3)
+
+
+def sample_geometry(scenario: Scenario, cfg: DatasetConfig, trocars: np.ndarray,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Geometry randomization of one frame: a common tip shift (3,) (m) and the trocars (N, 3) (m).
+
+    Returns no shift and ``trocars`` unchanged when ``cfg`` asks for none, without drawing
+    from ``rng``.
+    """
+    lateral, vertical = cfg.tip_shift
+    shift = np.zeros(3)
+    if lateral > 0.0 or vertical > 0.0:
+        r, a = lateral * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)  # uniform on the disc
+        shift = np.array([r * math.cos(a), r * math.sin(a), rng.uniform(-vertical, vertical)])
+    if cfg.trocar_spin_deg == 0.0 and cfg.trocar_radius_jitter == 0.0:
+        return shift, trocars
+    rcm = np.asarray(scenario.rcm, float)
+    spin = math.radians(cfg.trocar_spin_deg) * rng.uniform(-1.0, 1.0)
+    c, s = math.cos(spin), math.sin(spin)
+    off = trocars - rcm
+    scale = 1.0 + cfg.trocar_radius_jitter * rng.uniform(-1.0, 1.0, len(trocars))
+    xy = np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1) * scale[:, None]
+    return shift, rcm + np.column_stack([xy, off[:, 2]])
+
+
+def sample_view(scenario: Scenario, cfg: DatasetConfig, rng: np.random.Generator,
+                shift: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """A random lens pose ``base_T_cam``, tip positions ``(N, 3)`` (m) and trajectory time (s).
+
+    ``shift`` (3,) (m) moves every tip before the tissue clearance is applied
+    (:func:`sample_geometry`)."""
     t = float(rng.uniform(0.0, scenario.duration))
     tips = np.stack([inst.trajectory.positions(np.array([t]))[0] for inst in scenario.instruments])
     tips = tips + rng.uniform(-cfg.tip_jitter, cfg.tip_jitter, tips.shape)
+    if shift is not None:
+        tips = tips + shift
     tissue = scenario.tissue
     rcm = np.asarray(scenario.rcm, float)
     clearance = 0.003 + 0.5 * cfg.scene.jaw_length  # the jaws' apex 3 mm above the tissue at least
@@ -134,6 +182,7 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
             (out / sub / split).mkdir(parents=True, exist_ok=True)
     (out / "meta").mkdir(parents=True, exist_ok=True)
     scene = EndoscopeScene(scenario, cfg.scene)
+    base_trocars = np.array([ins.base_p_trocar for ins in scene.instruments])
     cam = scenario.camera.pinhole()
     counts = {"train": 0, "val": 0}
     vis_counts = [0, 0, 0]
@@ -146,9 +195,12 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
             if cfg.randomize and k % cfg.randomize_every == 0:
                 randomize_domain(scene, np.random.default_rng([cfg.seed, k // cfg.randomize_every, 1]))
                 renderer.upload_texture()
-            base_T_cam, tips, t = sample_view(scenario, cfg, rng)
+            # geometry randomization draws from its own stream, so that without it the data set
+            # is the one the same seed always gave
+            shift, trocars = sample_geometry(scenario, cfg, base_trocars, np.random.default_rng([cfg.seed, k, 2]))
+            base_T_cam, tips, t = sample_view(scenario, cfg, rng, shift)
             scene.pose(base_T_cam, tips, t, jaw_openings=rng.uniform(0.0, math.radians(cfg.scene.jaw_open_deg),
-                                                                       len(tips)))
+                                                                       len(tips)), base_p_trocars=trocars)
             frame = renderer.render()
             labels = tip_labels(frame, scene, cam, base_T_cam, tips)
             d_typ = float(np.median([lab.depth for lab in labels]))

@@ -304,16 +304,24 @@ class EndoscopeScene:
         return math.radians(cfg.jaw_open_deg) * 0.5 * (1 - math.cos(phase))
 
     def pose(self, base_T_cam: np.ndarray, base_p_tips: np.ndarray, t: float = 0.0,
-             jaw_openings: np.ndarray | None = None) -> None:
-        """Place the scope (OpenCV ``base_T_cam``) and the instrument tips ``(N, 3)`` (m), then run kinematics."""
+             jaw_openings: np.ndarray | None = None, base_p_trocars: np.ndarray | None = None) -> None:
+        """Place the scope (OpenCV ``base_T_cam``) and the instrument tips ``(N, 3)`` (m), then run kinematics.
+
+        ``base_p_trocars`` ``(N, 3)`` (m) moves the trocars for this pose only (the data sets'
+        geometry randomization); by default each instrument enters through its own trocar.
+        """
         m, d = self.model, self.data
         tips = np.asarray(base_p_tips, float)
         if tips.shape != (len(self.instruments), 3):
             raise ValueError(f"scene: expected {len(self.instruments)} tip positions (N, 3), got {tips.shape}")
+        trocars = (np.array([ins.base_p_trocar for ins in self.instruments]) if base_p_trocars is None
+                   else np.asarray(base_p_trocars, float))
+        if trocars.shape != tips.shape:
+            raise ValueError(f"scene: expected {len(self.instruments)} trocar points (N, 3), got {trocars.shape}")
         d.mocap_pos[self.scope_mocap] = base_T_cam[:3, 3]
         d.mocap_quat[self.scope_mocap] = _quat(base_T_cam[:3, :3] @ CV_R_MJ)
         for ins, mid, (qa, qb) in zip(self.instruments, self._inst_mocap, self._jaw_qpos):
-            axis = ins.base_p_trocar - tips[ins.index]
+            axis = trocars[ins.index] - tips[ins.index]
             d.mocap_pos[mid] = tips[ins.index]
             d.mocap_quat[mid] = _quat(_frame_from_z(axis))
             a = self.jaw_opening(t, ins.index) if jaw_openings is None else float(jaw_openings[ins.index])

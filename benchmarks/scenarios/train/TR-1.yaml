@@ -1,0 +1,66 @@
+# Scenario TR-1: detector training data only (not a published scenario, not a validation scene). Lengths in mm and speeds in mm/s (converted to SI on load); angles in degrees where the key says _deg.
+name: TR-1
+description: "Three instruments spread over a deep tissue plane, the lens far (about 220 mm below the RCM): extra geometry for the shipped detector's training set (docs/rendering.md)."
+source: "scopepilot: training data only; RCM, tissue depth and trajectories differ from the held-out scenes IV-C and HO-2"
+units: mm
+robot: ur3
+rcm: [330, -270, 0]
+initial_flange_pose:     # pointing down, lens 90 mm below the RCM
+  rotation: [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]
+  translation: [330, -270, 110]
+laparoscope:
+  length: 200             # L, flange to lens [R]: the seed gives none (DESIGN.md section 10)
+  scope_angle_deg: 0
+roll_reference_deg: -90   # psi_ref [R]: aligns B.4 with the printed initial pose (DESIGN.md section 2)
+camera: {width: 640, height: 480, hfov_deg: 70}
+tissue:                   # the seed gives no tissue; a plane below every tip [R]
+  kind: plane
+  point: [0, 0, -252]
+  normal: [0, 0, 1]
+controller:
+  kind: space-vector
+  tracking:
+    weighting: equal
+    profile: {kind: exponential, r_px: 60, R_px: 200, v_max: 200, K: 3}   # v_max in mm/s
+  depth:
+    L1: 50              # L_1: smallest insertion keeping the lens in the cavity [R]
+    safety_ratio: 0.8   # λ
+    zoom: {enabled: true, speed: 10, min_clearance: 30}
+alternatives:             # parameters of the other controllers (--controller aehr|ibvs); r, R, V_max, K come from above
+  aehr:
+    eta_track: 1.0
+    eta_def: 1.5            # > eta_track (C.17)
+    eta_safe: 2.0           # > eta_track (C.19)
+    definition: {d_foc: 75, eta_0: 0.15}   # focus distance [R]: the seed gives none; chosen near this scene's tip depth
+    safe_band: {d_safe_min: 40, d_safe_max: 150}   # alert bounds = safety.insertion_min/max
+    hand_eye: {mode: coordination, k_beta: 2.0, omega_max: 0.5, beta_0: 0.02}
+  ibvs:
+    gain: 2.0               # 1/s
+    depth: "true"           # or "estimate" with depth_estimate (mm)
+    depth_estimate: 75
+safety:
+  insertion_min: 20
+  insertion_max: 180
+  tissue_clearance: 5
+  lens_speed_max: 500
+duration: 10              # s
+dt: 0.002                 # s: the 500 Hz cycle of a UR e-series
+instruments:
+  - name: P1
+    trajectory:
+      kind: sinusoids
+      x: {offset: 345, terms: [{amplitude: 12, omega_pi: 0.7, function: sin}]}
+      y: {offset: -262, terms: [{amplitude: 9, omega_pi: 1.1, function: cos}]}
+      z: {offset: -216, terms: [{amplitude: 6, omega_pi: 0.9, function: sin}]}
+  - name: P2
+    trajectory:
+      kind: sinusoids
+      x: {offset: 318, terms: [{amplitude: 9, omega_pi: 1.4, function: cos}]}
+      y: {offset: -284, terms: [{amplitude: 12, omega_pi: 0.6, function: sin}]}
+      z: {offset: -221, terms: [{amplitude: 5, omega_pi: 1.0, function: cos}]}
+  - name: P3
+    trajectory:
+      kind: sinusoids
+      x: {offset: 336, terms: [{amplitude: 7, omega_pi: 0.8, function: sin}]}
+      y: {offset: -293, terms: [{amplitude: 8, omega_pi: 1.3, function: cos}]}
+      z: {offset: -212, terms: [{amplitude: 6, omega_pi: 0.5, function: sin}]}
