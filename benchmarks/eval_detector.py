@@ -1,4 +1,4 @@
-"""``make eval-detector``: the shipped detector's figures on the two held-out rendered sets.
+"""``make eval-detector``: the shipped detector's figures on the three held-out rendered sets.
 
 Renders the held-out sets of the model card (once; they are kept under ``runs/``), then
 scores a detector on each: mAP with class-wise NMS (Ultralytics' validator convention) and
@@ -9,7 +9,14 @@ class-agnostic NMS (one box per tip, as the pipeline runs), and the Algorithm B 
   instruments, RCM and tissue plus a third instrument, so this set is held out in frames,
   lens poses and textures, not in geometry.
 - ``HO-2`` (``benchmarks/scenarios/HO-2.yaml``): two crossing instruments under an RCM, a
-  tissue depth and trajectories that no training scenario uses.
+  tissue plane and trajectories that no training scenario uses *in the base frame*. The
+  renderer places the lens, the trocars and the tissue patch relative to the RCM, though,
+  and relative to its RCM HO-2 is within 9 mm (tissue depth) and 6 mm (mean tip offset) of
+  IV-D, which is in training: held out in trajectories, not in the geometry the camera sees.
+- ``HO-3`` (``benchmarks/scenarios/HO-3.yaml``): two instruments off the trocar axis over
+  tissue 222 mm under the RCM; relative to the RCM, its tissue depth and tip offsets are at
+  least 30 mm from those of every training scene (``tests/test_scenario.py`` checks it).
+  This is the set "from scenario settings not used in training".
 
 Usage: ``python benchmarks/eval_detector.py [MODEL.onnx]`` (default: the shipped model).
 """
@@ -26,6 +33,7 @@ RUNS = HERE.parent / "runs"
 HELD_OUT = {
     "IV-C": ("IV-C", 150, 777, 99, RUNS / "ds_heldout"),
     "HO-2": (str(HERE / "scenarios" / "HO-2.yaml"), 200, 777, 99, RUNS / "ds_ho2"),
+    "HO-3": (str(HERE / "scenarios" / "HO-3.yaml"), 200, 777, 99, RUNS / "ds_ho3"),
 }
 
 
