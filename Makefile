@@ -37,7 +37,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
-## eval-detector: render the two held-out sets of the model card (once, into runs/) and score the
+## eval-detector: render the three held-out sets of the model card (once, into runs/) and score the
 ## shipped detector on them: mAP50 class-wise and agnostic, Algorithm B tip error (runs/eval_detector.json)
 eval-detector: $(CORE)
 	$(BIN)/python benchmarks/eval_detector.py
