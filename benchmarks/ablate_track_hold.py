@@ -87,9 +87,9 @@ def main(scenario: str = "IV-D", model: str | None = None) -> dict:
     truth_mean = np.nanmean(truth, axis=1)  # all-NaN rows warn and stay NaN
     rows = {"true tips (projected mean)": path_figures(truth_mean, truth_mean)}
     variants = {"each frame alone (seed)": TipTrackConfig(hold_s=0.0, merge_px=0.0), "tip tracks (default)": TipTrackConfig()}
+    pipeline = TipPipeline(load_detector(model))  # stateless: one for both runs
     for name, cfg in variants.items():
         out = OUT / f"{scenario}-{'seed' if cfg.hold_s == 0 else 'tracks'}.csv"
-        pipeline = TipPipeline(load_detector(model))
         run_track(open_source(str(clip)), pipeline, out, None, SpaceVectorParams(), math.radians(70.0), tracks=TipTracks(cfg))
         point = np.full((len(truth), 2), np.nan)
         with out.open() as fh:

@@ -68,7 +68,7 @@ def test_geometry_randomization_stays_in_its_bounds_and_is_off_by_default():
 
     sc = ivd()
     scene = EndoscopeScene(sc)
-    trocars = np.array([ins.base_p_trocar for ins in scene.instruments])
+    trocars = scene.base_p_trocars
     rcm = np.asarray(sc.rcm)
     # off: nothing moves and nothing is drawn, so a data set without it is the one it always was
     rng = np.random.default_rng(1)

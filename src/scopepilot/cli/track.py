@@ -72,13 +72,8 @@ def track(
         if overrides:
             profile = type(sv.profile).model_validate({**sv.profile.model_dump(), **overrides})
             sv = sv.model_copy(update={"profile": profile})
-        track_cfg = cfg_data.get("tracks", {}) or {}
-        if not isinstance(track_cfg, dict):
-            raise ValueError(f"tracks: must be a mapping of hold_s, gate_px, confirm_frames, merge_px, got {track_cfg!r}")
-        unknown = sorted(set(track_cfg) - {"hold_s", "gate_px", "confirm_frames", "merge_px"})
-        if unknown:
-            raise ValueError(f"tracks: unknown key(s) {unknown}; the keys are hold_s, gate_px, confirm_frames, merge_px")
-        tracks = TipTracks(TipTrackConfig(**{**track_cfg, **({"hold_s": hold} if hold is not None else {})}))
+        tracks = TipTracks(TipTrackConfig.from_mapping(cfg_data.get("tracks"),
+                                                       **({"hold_s": hold} if hold is not None else {})))
     except ValueError as exc:
         console.print(f"[red]error:[/red] invalid parameters: {exc}")
         raise typer.Exit(2) from exc

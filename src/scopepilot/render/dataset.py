@@ -182,7 +182,6 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
             (out / sub / split).mkdir(parents=True, exist_ok=True)
     (out / "meta").mkdir(parents=True, exist_ok=True)
     scene = EndoscopeScene(scenario, cfg.scene)
-    base_trocars = np.array([ins.base_p_trocar for ins in scene.instruments])
     cam = scenario.camera.pinhole()
     counts = {"train": 0, "val": 0}
     vis_counts = [0, 0, 0]
@@ -197,7 +196,7 @@ def render_dataset(scenario: Scenario, out: str | Path, cfg: DatasetConfig | Non
                 renderer.upload_texture()
             # geometry randomization draws from its own stream, so that without it the data set
             # is the one the same seed always gave
-            shift, trocars = sample_geometry(scenario, cfg, base_trocars, np.random.default_rng([cfg.seed, k, 2]))
+            shift, trocars = sample_geometry(scenario, cfg, scene.base_p_trocars, np.random.default_rng([cfg.seed, k, 2]))
             base_T_cam, tips, t = sample_view(scenario, cfg, rng, shift)
             scene.pose(base_T_cam, tips, t, jaw_openings=rng.uniform(0.0, math.radians(cfg.scene.jaw_open_deg),
                                                                        len(tips)), base_p_trocars=trocars)

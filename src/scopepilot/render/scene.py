@@ -173,6 +173,8 @@ class EndoscopeScene:
                         tip_geoms.append(g)
             self.instruments.append(InstrumentGeometry(i, inst.name, CLASS_NAMES.index(classes[i]), trocars[i],
                                                        tuple(tip_geoms), tuple(all_geoms)))
+        #: (N, 3) the instruments' own trocars (m), the default of :meth:`pose`
+        self.base_p_trocars = np.array([ins.base_p_trocar for ins in self.instruments])
         self._inst_mocap = [m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"inst{i}")]
                             for i in range(n)]
         self._jaw_qpos = [(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"inst{i}_jawA")],
@@ -314,8 +316,7 @@ class EndoscopeScene:
         tips = np.asarray(base_p_tips, float)
         if tips.shape != (len(self.instruments), 3):
             raise ValueError(f"scene: expected {len(self.instruments)} tip positions (N, 3), got {tips.shape}")
-        trocars = (np.array([ins.base_p_trocar for ins in self.instruments]) if base_p_trocars is None
-                   else np.asarray(base_p_trocars, float))
+        trocars = self.base_p_trocars if base_p_trocars is None else np.asarray(base_p_trocars, float)
         if trocars.shape != tips.shape:
             raise ValueError(f"scene: expected {len(self.instruments)} trocar points (N, 3), got {trocars.shape}")
         d.mocap_pos[self.scope_mocap] = base_T_cam[:3, 3]

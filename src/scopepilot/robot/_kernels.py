@@ -255,17 +255,13 @@ def ik_branches(dh, qlim, T, q_near):
                 theta[3] = t4
                 theta[4] = t5
                 theta[5] = t6
-                good = True
-                if near:
-                    for j in range(6):
-                        theta[j] -= dh[3, j]
-                    good = _polish(dh, T, theta) < IK_TOL
-                    for j in range(6):
-                        theta[j] += dh[3, j]
+                for j in range(6):
+                    theta[j] -= dh[3, j]  # joint values from here on
+                good = not near or _polish(dh, T, theta) < IK_TOL
                 for j in range(6):
                     if not good:
                         break
-                    qj = _wrap_near(theta[j] - dh[3, j], q_near[j], qlim[0, j], qlim[1, j])
+                    qj = _wrap_near(theta[j], q_near[j], qlim[0, j], qlim[1, j])
                     if math.isnan(qj):
                         good = False
                         break

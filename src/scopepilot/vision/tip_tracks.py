@@ -46,7 +46,7 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -92,6 +92,24 @@ class TipTrackConfig:
     gate_px: float = 40.0
     confirm_frames: int = 2
     merge_px: float = 15.0
+
+    @classmethod
+    def from_mapping(cls, data: object, **overrides: float) -> "TipTrackConfig":
+        """The config of a YAML ``tracks:`` section (empty: the defaults), then ``overrides``.
+
+        Raises
+        ------
+        ValueError
+            Naming the section, an unknown key, or the field whose value is out of range.
+        """
+        data = data or {}  # an empty section: the defaults
+        keys = [f.name for f in fields(cls)]
+        if not isinstance(data, dict):
+            raise ValueError(f"tracks: must be a mapping of {', '.join(keys)}, got {data!r}")
+        unknown = sorted(set(data) - set(keys))
+        if unknown:
+            raise ValueError(f"tracks: unknown key(s) {unknown}; the keys are {', '.join(keys)}")
+        return cls(**{**data, **overrides})
 
     def __post_init__(self) -> None:
         for name in ("hold_s", "gate_px", "merge_px", "confirm_frames"):

@@ -49,7 +49,7 @@ class TrackSummary:
 
 
 def carry_tips(result: FrameResult, tracks: TipTracks, t: float) -> FrameResult:
-    """Pass the frame's weighted tips through ``tracks``; Eq. 14 over the tips they return.
+    """Pass the frame's weighted tips through ``tracks``; Eq. 14 over the tips they return ([R]).
 
     Only the tips Eq. 14 counts (weight > 0) enter the tracks, with their weight as
     confidence, so that a held tip keeps the weight it had when last found, and the
@@ -59,7 +59,7 @@ def carry_tips(result: FrameResult, tracks: TipTracks, t: float) -> FrameResult:
     tp = result.tracking_point
     used = [k for k, w in enumerate(tp.weights) if w > 0] if tp is not None else []
     uv = np.array([[result.tips[k].u, result.tips[k].v] for k in used], dtype=float).reshape(-1, 2)
-    weights = np.array([tp.weights[k] for k in used], dtype=float) if tp is not None else np.zeros(0)
+    weights = np.array([tp.weights[k] for k in used], dtype=float)
     tracked = tracks.update(t, uv, weights)
     if tracked.count == 0:
         return replace(result, tracking_point=None, tracked=tracked)
