@@ -20,7 +20,7 @@ to the instruments' mean tip, at an insertion drawn from ``insertion``, with a r
 ``roll_deg`` of the scenario's ψ_ref; the instruments are at a random time of their
 trajectories plus a random offset of up to ``tip_jitter`` (kept above the tissue).
 
-Geometry randomization (off by default; ``--vary-geometry``, :data:`VARY_GEOMETRY`): every
+[R] Geometry randomization (off by default; ``--vary-geometry``, :data:`VARY_GEOMETRY`): every
 tip of a frame moved together by up to ``tip_shift`` (sideways, up or down), and the trocars
 turned about the RCM by up to ``trocar_spin_deg`` and moved in or out by up to
 ``trocar_radius_jitter``, so that one scenario shows the instruments at many places and
