@@ -111,3 +111,21 @@ def test_vary_geometry_renders_its_own_deterministic_data_set(tmp_path):
     assert _digest(tmp_path / "a") != _digest(tmp_path / "c")
     meta = json.loads((tmp_path / "a" / "dataset.json").read_text())["config"]
     assert meta["tip_shift"] == [0.04, 0.03] and meta["trocar_spin_deg"] == 60.0
+
+
+def test_cli_mixes_built_in_scenarios_and_scenario_files(tmp_path):
+    # --scenario-file used to take one file and silently drop every --scenario beside it
+    from pathlib import Path
+
+    tr1 = Path(__file__).resolve().parents[2] / "benchmarks" / "scenarios" / "train" / "TR-1.yaml"
+    res = CliRunner().invoke(app, ["dataset", "render", "--scenario", "IV-D", "-f", str(tr1), "--frames", "2",
+                                   "--val-fraction", "0", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in (tmp_path / "images" / "train").iterdir())
+    assert names == ["IV-D_00000.jpg", "IV-D_00001.jpg", "TR-1_00000.jpg", "TR-1_00001.jpg"]
+    # the file is the second scenario: seed + 1, as a second --scenario would be
+    assert json.loads((tmp_path / "dataset-TR-1.json").read_text())["config"]["seed"] == 1
+    again = CliRunner().invoke(app, ["dataset", "render", "-f", str(tr1), "-f", str(tr1), "--frames", "1",
+                                     "--out", str(tmp_path / "twice")])
+    assert again.exit_code == 2
+    assert "scenario name 'TR-1' is given twice" in " ".join(again.output.split())

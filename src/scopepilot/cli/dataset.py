@@ -31,13 +31,16 @@ to the scope, so that one scenario shows them at many places and angles. The sam
 gives the same data set. Writes data.yaml, a
 train/val split, meta/*.json (every tip) and preview.png (a mosaic of the first frames).
 
-Give --scenario several times to mix scenarios in one data set: each renders --frames
-frames, named after it (IV-D_00000.jpg ...), the k-th with seed --seed + k, and gets its own
-dataset-NAME.json and preview-NAME.png.""")
+Give --scenario and --scenario-file several times (and together) to mix scenarios in one
+data set: each renders --frames frames, named after it (IV-D_00000.jpg ...), the k-th
+(built-ins first, then files, in the order given) with seed --seed + k, and gets its own
+dataset-NAME.json and preview-NAME.png. --scenario defaults to IV-D only when no
+--scenario-file is given.""")
 def render(
-    scenario: list[str] = typer.Option(["IV-D"], "--scenario", "-s",
+    scenario: list[str] = typer.Option([], "--scenario", "-s", show_default="IV-D when no --scenario-file",
                                        help="Built-in scenario: F2, IV-A, IV-B, IV-C, IV-D, IV-E (repeat to mix)."),
-    scenario_file: Optional[Path] = typer.Option(None, "--scenario-file", "-f", help="Your own scenario YAML."),
+    scenario_file: list[Path] = typer.Option([], "--scenario-file", "-f",
+                                             help="Your own scenario YAML (repeat to mix; adds to --scenario)."),
     frames: int = typer.Option(200, "--frames", "-n", min=1, help="Number of frames."),
     out: Path = typer.Option(Path("runs/dataset"), "--out", "-o", help="Output folder."),
     seed: int = typer.Option(0, help="Random seed (same seed, same data set)."),
@@ -55,7 +58,15 @@ def render(
     from scopepilot.sim.scenario import ScenarioError, builtin_scenario, load_scenario
 
     try:
-        scenarios = [load_scenario(scenario_file)] if scenario_file is not None else [builtin_scenario(n) for n in scenario]
+        names = scenario or ([] if scenario_file else ["IV-D"])
+        scenarios = [builtin_scenario(n) for n in names] + [load_scenario(f) for f in scenario_file]
+        seen: dict[str, str] = {}
+        for sc, given in zip(scenarios, [*names, *map(str, scenario_file)]):
+            if sc.name in seen:
+                # files are named after the scenario: a second one would overwrite the first
+                raise ValueError(f"scenario name {sc.name!r} is given twice ({seen[sc.name]} and {given}); "
+                                 "mix scenarios with different `name:` fields")
+            seen[sc.name] = given
         geometry = VARY_GEOMETRY if vary_geometry else {}
         cfgs = [DatasetConfig(frames=frames, seed=seed + k, val_fraction=val_fraction, randomize=randomize,
                               scene=SceneConfig(texture_seed=texture_seed + k), **geometry)
