@@ -130,3 +130,30 @@ def test_barycenter_mirrors_with_the_image():
     det = Detection(w - _DET.u, _DET.v, _DET.w, _DET.h, 0.9, _DET.class_id, _DET.class_name)
     a, b = locate_tip(_FRAME.image, _DET), locate_tip(mirrored, det)
     assert b.u == pytest.approx(w - 1 - a.u, abs=1e-9) and b.v == pytest.approx(a.v, abs=1e-9)
+
+
+def test_metal_channel_keeps_a_jaw_blade_in_shadow_that_min_rgb_loses():
+    # open jaws on red tissue, 40 % of the box: one blade lit, one facing away from the light.
+    # In min_rgb the shaded blade (100) is nearer the tissue (60) than the lit one (210), and
+    # Otsu's threshold puts it with the tissue: the barycenter lands on the lit blade alone.
+    # The metal channel takes the tissue's chroma off, and the shaded blade joins the lit one.
+    img = np.full((60, 80, 3), (60, 60, 190), np.uint8)  # BGR red tissue
+    img[6:54, 10:30] = (210, 210, 210)  # lit blade, centroid (19.5, 29.5)
+    img[6:54, 50:70] = (100, 102, 105)  # blade in shadow, centroid (59.5, 29.5)
+    det = Detection(40, 30, 80, 60, 0.9, 0, "grasper")
+    lit_only = locate_tip(img, det, AlgorithmBConfig(k_size=1, threshold="otsu", channel="min_rgb"))
+    assert lit_only.u == pytest.approx(19.5, abs=0.5)
+    for cfg in (AlgorithmBConfig(k_size=1, threshold="otsu", channel="metal"), AlgorithmBConfig.rendered()):
+        both = locate_tip(img, det, cfg)
+        assert (both.u, both.v) == (pytest.approx(39.5, abs=0.5), pytest.approx(29.5, abs=0.5))
+        assert both.area_px == pytest.approx(2 * 48 * 20, rel=0.05)
+
+
+def test_metal_channel_spans_0_to_255_and_ranks_grey_above_saturated_colour():
+    from scopepilot.vision.algorithm_b import gray_image
+
+    px = np.array([[[0, 0, 255], [255, 255, 255], [0, 0, 0], [70, 70, 70], [60, 60, 190]]], np.uint8)
+    g = gray_image(px, "metal")[0]
+    assert g[0] == 0 and g[1] == 255  # pure red, the most saturated, and white: the ends of the range
+    assert g[3] > g[4] > g[0]  # dark grey above red tissue, though its min channel is barely higher
+    assert gray_image(px, "min_rgb")[0].tolist() == [0, 255, 0, 70, 60]

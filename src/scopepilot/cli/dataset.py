@@ -96,15 +96,15 @@ percentile distance (px) and the recall, against two truths: barycenter_* agains
 centroid of the tip's rendered jaws (what Algorithm B estimates) and tip_* against the
 keypoint (the projected 3-D centre of the jaws; about 12 px from that centroid in
 perspective, even for a perfect segmentation). Algorithm B runs with --threshold on the
---channel image (default: Otsu on the darkest colour channel, the setting for rendered
-views). Box mAP comes from `scopepilot detect-eval`.""")
+--channel image (default: Otsu on the metal channel, the darkest colour channel less half
+the chroma: the setting for rendered views). Box mAP comes from `scopepilot detect-eval`.""")
 def evaluate(
     data: Path = typer.Option(..., "--data", "-d", help="Folder written by `scopepilot dataset render`."),
     model: Optional[Path] = typer.Option(None, help="ONNX detector; default: the shipped model."),
     split: str = typer.Option("val", help="train or val."),
     match_px: float = typer.Option(25.0, min=1.0, help="Largest distance (px) that counts as finding a tip."),
     threshold: str = typer.Option("otsu", help="Algorithm B threshold: otsu, or fixed (the seed's 125–255)."),
-    channel: str = typer.Option("min_rgb", help="Algorithm B gray image: min_rgb, or luma (the seed)."),
+    channel: str = typer.Option("metal", help="Algorithm B gray image: metal, min_rgb, or luma (the seed)."),
 ) -> None:
     import json
 

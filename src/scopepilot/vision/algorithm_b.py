@@ -6,7 +6,10 @@ DESIGN.md §4. For each detected tip region ``(u_b, v_b, w_b, h_b)``:
 2. convert to gray (the luma, as the seed), or take the smallest of the three colour
    channels (``channel="min_rgb"``, an extension): metal is grey, tissue and fat are
    saturated, so the darkest channel keeps the instrument bright and turns yellow fat —
-   as bright as metal in luma — dark;
+   as bright as metal in luma — dark; or ``channel="metal"`` (an extension), the darkest
+   channel less half the chroma, ``min − (max − min)/2`` (rescaled to 0–255): grey in
+   shadow stays above saturated tissue, so a jaw blade that faces away from the light is
+   not lost to it;
 3. median filter of size ``k_size`` (odd);
 4. binary image by the inclusive range ``[tr_min, tr_max]`` (``cv2.inRange``), or by an
    automatic Otsu threshold (an extension: fixed thresholds break when the light
@@ -50,9 +53,10 @@ class AlgorithmBConfig(BaseModel):
     polarity : {"bright", "dark"}
         Whether the instrument is brighter (metal on tissue) or darker than the
         background; used by ``otsu`` only.
-    channel : {"luma", "min_rgb"}
-        The gray image: ``luma`` (``cv2.COLOR_BGR2GRAY``, the seed) or the per-pixel
-        minimum of B, G and R (achromatic brightness; see the module docstring).
+    channel : {"luma", "min_rgb", "metal"}
+        The gray image: ``luma`` (``cv2.COLOR_BGR2GRAY``, the seed), the per-pixel
+        minimum of B, G and R (achromatic brightness), or that minimum less half the chroma
+        ``max − min`` (:func:`gray_image`; see the module docstring).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -64,16 +68,19 @@ class AlgorithmBConfig(BaseModel):
     ra_max: float = Field(0.95, gt=0.0, le=10.0)
     threshold: Literal["fixed", "otsu"] = "fixed"
     polarity: Literal["bright", "dark"] = "bright"
-    channel: Literal["luma", "min_rgb"] = "luma"
+    channel: Literal["luma", "min_rgb", "metal"] = "luma"
 
     @classmethod
     def rendered(cls) -> "AlgorithmBConfig":
-        """The setting for the rendered endoscope view: Otsu per ROI on the ``min_rgb`` channel.
+        """The setting for the rendered endoscope view: Otsu per ROI on the ``metal`` channel.
 
-        On scenario IV-C's held-out renders with the true jaw boxes, the median distance to
-        the centroid of the rendered jaws is 2.7 px, against 4.0 px with the seed's setting.
+        On scenario IV-C's held-out renders with the true jaw boxes, Otsu on ``min_rgb``
+        puts the barycenter 2.7 px (median) from the centroid of the rendered jaws, against
+        4.0 px with the seed's setting. On a geometry-randomized tuning set of training
+        scenes (docs/perception.md), with the shipped detector's boxes, ``metal`` brings it
+        from 2.28 px to 2.00 px, and the 90th percentile from 7.2 px to 6.6 px.
         """
-        return cls(threshold="otsu", channel="min_rgb")
+        return cls(threshold="otsu", channel="metal")
 
     @field_validator("k_size")
     @classmethod
@@ -134,6 +141,20 @@ def binarize(gray: np.ndarray, cfg: AlgorithmBConfig) -> np.ndarray:
     return mask
 
 
+def gray_image(crop_bgr: np.ndarray, channel: str) -> np.ndarray:
+    """Step 2: the uint8 gray image of a BGR crop for ``channel`` (see :class:`AlgorithmBConfig`)."""
+    if channel == "luma":
+        return cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2GRAY)
+    lo = crop_bgr.min(axis=2)
+    if channel == "min_rgb":
+        return lo
+    lo = lo.astype(np.int16)
+    hi = crop_bgr.max(axis=2).astype(np.int16)
+    # (3·min − max + 255) / 3 = (2/3)·(min − (max − min)/2) + 85: the whole range of
+    # min − chroma/2, [−127.5, 255], maps exactly onto [0, 255]
+    return ((3 * lo - hi + 255) // 3).astype(np.uint8)
+
+
 def locate_tip(image_bgr: np.ndarray, det: Detection, cfg: AlgorithmBConfig | None = None) -> TipEstimate:
     """Run Algorithm B on one ROI.
 
@@ -158,7 +179,7 @@ def locate_tip(image_bgr: np.ndarray, det: Detection, cfg: AlgorithmBConfig | No
     if x1 - x0 < 1 or y1 - y0 < 1:  # box entirely outside the image
         return fallback
     crop = image_bgr[y0:y1, x0:x1]
-    gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY) if cfg.channel == "luma" else crop.min(axis=2)
+    gray = gray_image(crop, cfg.channel)
     mask = binarize(gray, cfg)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     box_area = det.w * det.h
