@@ -59,6 +59,16 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     fresh = flat(DetectionModel(arch, nc=2, verbose=False).state_dict())  # a random initialization
     # (measured: 0.76 when the weights are dropped and training restarts from scratch, 0.24 fine-tuned)
     assert torch.linalg.norm(w2 - w1) < 0.5 * torch.linalg.norm(fresh - w1)
+    # an export beside the weights leaves an earlier export of the same weights alone
+    # (Ultralytics writes x.pt -> x.onnx: exporting at a second size used to overwrite it)
+    from scopepilot.vision.ultralytics_detector import export_onnx
+
+    pt = tmp_path / "w.pt"
+    pt.write_bytes((out / "weights" / "best.pt").read_bytes())
+    export_onnx(pt, (64, 96), tmp_path / "w.onnx")
+    export_onnx(pt, (32, 64), tmp_path / "w_small.onnx")
+    assert OnnxDetector(tmp_path / "w.onnx").input_hw == (64, 96)
+    assert OnnxDetector(tmp_path / "w_small.onnx").input_hw == (32, 64)
 
 
 def test_train_rejects_bad_arguments(tmp_path):

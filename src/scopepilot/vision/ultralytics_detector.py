@@ -144,12 +144,19 @@ def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str |
     float32 (:func:`store_weights_fp16`): half the file size, and the same float32
     arithmetic at run time, since ONNX Runtime folds the casts when it loads the model.
     """
+    import tempfile  # noqa: PLC0415
+
     ul = _ultralytics()
-    yolo = ul.YOLO(str(weights), task="detect")
     size = list(imgsz) if not isinstance(imgsz, int) else imgsz
-    produced = Path(yolo.export(format="onnx", imgsz=size, opset=17, simplify=False, dynamic=False, device="cpu"))
     out = Path(out_path)
-    if produced.resolve() != out.resolve():
+    # Ultralytics writes its export next to the weights (x.pt -> x.onnx): export a copy in a
+    # scratch folder, so that a file of that name beside the weights (an earlier export at
+    # another size) is not overwritten
+    with tempfile.TemporaryDirectory() as scratch:
+        copy = Path(scratch) / Path(weights).name
+        shutil.copyfile(weights, copy)
+        yolo = ul.YOLO(str(copy), task="detect")
+        produced = Path(yolo.export(format="onnx", imgsz=size, opset=17, simplify=False, dynamic=False, device="cpu"))
         shutil.copyfile(produced, out)
     if fp16_weights:
         store_weights_fp16(out)
