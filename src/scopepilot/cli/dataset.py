@@ -103,8 +103,10 @@ def evaluate(
     model: Optional[Path] = typer.Option(None, help="ONNX detector; default: the shipped model."),
     split: str = typer.Option("val", help="train or val."),
     match_px: float = typer.Option(25.0, min=1.0, help="Largest distance (px) that counts as finding a tip."),
-    threshold: str = typer.Option("otsu", help="Algorithm B threshold: otsu, or fixed (the seed's 125–255)."),
-    channel: str = typer.Option("metal", help="Algorithm B gray image: metal, min_rgb, or luma (the seed)."),
+    threshold: Optional[str] = typer.Option(None, show_default="otsu, as AlgorithmBConfig.rendered()",
+                                            help="Algorithm B threshold: otsu, or fixed (the seed's 125–255)."),
+    channel: Optional[str] = typer.Option(None, show_default="metal, as AlgorithmBConfig.rendered()",
+                                          help="Algorithm B gray image: metal, min_rgb, or luma (the seed)."),
 ) -> None:
     import json
 
@@ -114,7 +116,9 @@ def evaluate(
     from scopepilot.vision.algorithm_b import AlgorithmBConfig
 
     try:
-        alg_b = AlgorithmBConfig(threshold=threshold, channel=channel)
+        given = {k: v for k, v in (("threshold", threshold), ("channel", channel)) if v is not None}
+        # the options left out keep the rendered setting, so the default lives in one place
+        alg_b = AlgorithmBConfig(**{**AlgorithmBConfig.rendered().model_dump(), **given})
     except ValidationError as err:
         console.print(f"[red]error:[/red] --threshold/--channel: {err.errors()[0]['msg']}")
         raise typer.Exit(code=2)
