@@ -73,6 +73,9 @@ class SceneConfig(BaseModel):
     markers: list[tuple[float, float, float]] = Field(
         default_factory=list, description="calibration spheres (base frame, m), e.g. to check the intrinsics")
     marker_radius: float = Field(0.001, gt=0.0)
+    msaa_samples: int = Field(
+        4, ge=0, le=16, description="multisample anti-aliasing of the colour pass (MuJoCo's offsamples); "
+        "4 renders every shipped data set, 0 is about a third faster on a software renderer")
 
 
 @dataclass(frozen=True)
@@ -246,7 +249,7 @@ class EndoscopeScene:
     <global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
     <headlight ambient="0.04 0.03 0.03" diffuse="0 0 0" specular="0 0 0"/>
     <map znear="0.005" zfar="20"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="{cfg.msaa_samples}"/>
     <rgba haze="0.12 0.03 0.03 1"/>
   </visual>
   <statistic extent="0.5" center="{_fmt(rcm)}"/>

@@ -43,6 +43,10 @@ from scopepilot.sim.scenario import Scenario
 from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, TrackedTips, greedy_match
 
 
+#: how the loop dresses the scene unless told: as the data sets, less the anti-aliasing
+LOOP_SCENE = SceneConfig(msaa_samples=0)
+
+
 @dataclass(frozen=True)
 class VisionLoopConfig:
     """Camera and perception timing of the vision loop (s, Hz, px)."""
@@ -88,6 +92,9 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         Frame → detected tips (e.g. :func:`make_perception`).
     config : VisionLoopConfig, optional
     scene : SceneConfig, optional
+        Default: ``SceneConfig(msaa_samples=0)``. The loop renders without anti-aliasing: the
+        shipped detector scores the same on such frames (HO-3 mAP50 0.825 against 0.819 on the
+        anti-aliased set, docs/rendering.md) and each frame costs about a third less.
     frame_hook : callable, optional
         ``frame_hook(t, frame, perceived, tracked, true_uv, v_track_cam, held)`` for every
         rendered frame (e.g. the annotated video); ``perceived`` are the frame's detections,
@@ -104,7 +111,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         super().__init__(scenario, robot=robot, controller=controller)
         self.perception = perception
         self.vision = config or VisionLoopConfig()
-        self.scene = EndoscopeScene(scenario, scene)
+        self.scene = EndoscopeScene(scenario, scene if scene is not None else LOOP_SCENE)
         self.frame_hook = frame_hook
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
