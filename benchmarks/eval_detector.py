@@ -64,17 +64,21 @@ def main(model: str | None = None) -> dict:
         row = {}
         for nms, agnostic in (("classwise", False), ("agnostic", True)):
             det = OnnxDetector(model_path, conf=0.001, iou=0.7, agnostic=agnostic)
-            m = evaluate_detector(det, out / "data.yaml", "val").as_dict()
+            metrics = evaluate_detector(det, out / "data.yaml", "val")
+            m = metrics.as_dict()
             row[nms] = {k: round(float(m[k]), 4) for k in ("precision", "recall", "mAP50", "mAP50-95")}
+            row[nms]["mAP50_by_class"] = {det.class_names[c]: round(ap, 4) for c, ap in metrics.class_map50.items()}
         tips = evaluate_tips(out, model_path)
         row["tips"] = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in tips.items()}
         results[name] = row
-    print(f"{'set':6} {'mAP50 cw':>9} {'mAP50 ag':>9} {'mAP50-95':>9} {'AlgB→centroid med px':>21} {'matched':>9}")
+    print(f"{'set':6} {'mAP50 cw':>9} {'mAP50 ag':>9} {'mAP50-95':>9} {'AlgB→centroid med px':>21} {'matched':>9}"
+          "   mAP50 by class (cw)")
     for name in HELD_OUT:
         r = results[name]
         t = r["tips"]
+        by_class = ", ".join(f"{c} {ap:.3f}" for c, ap in r["classwise"]["mAP50_by_class"].items())
         print(f"{name:6} {r['classwise']['mAP50']:9.3f} {r['agnostic']['mAP50']:9.3f} {r['classwise']['mAP50-95']:9.3f} "
-              f"{t['barycenter_error_median_px']:21.2f} {t['barycenter_matched']:>4}/{t['visible_tips']:<4}")
+              f"{t['barycenter_error_median_px']:21.2f} {t['barycenter_matched']:>4}/{t['visible_tips']:<4}   {by_class}")
     RUNS.mkdir(exist_ok=True)
     (RUNS / "eval_detector.json").write_text(json.dumps(results, indent=2))
     print(f"written: {RUNS / 'eval_detector.json'}")

@@ -2,6 +2,8 @@
 
 import re
 
+import pytest
+
 from typer.testing import CliRunner
 
 from scopepilot.cli import app
@@ -16,6 +18,10 @@ def test_detect_eval_prints_metrics_of_the_synthetic_model(tmp_path):
     nums = [float(x) for x in re.findall(r"│\s+([01]\.\d{3})\s+", res.output)]
     precision, recall, map50, map5095 = nums[:4]
     assert map50 >= 0.8 and recall >= 0.7 and precision >= 0.7 and 0 < map5095 < map50
+    # each class's AP is printed, and the headline mAP50 is their mean
+    by_class = dict(re.findall(r"(grasper|scissors) ([01]\.\d{3})", res.output))
+    assert set(by_class) == {"grasper", "scissors"}
+    assert (float(by_class["grasper"]) + float(by_class["scissors"])) / 2 == pytest.approx(map50, abs=1.5e-3)
 
 
 def test_detect_eval_missing_files(tmp_path):

@@ -21,6 +21,8 @@ def test_perfect_and_half_detections():
     assert tp[:, 0].tolist() == [False, True]
     m = metrics_from_matches(tp, np.array([0.9, 0.8]), gcls, gcls)
     assert m.map50 == pytest.approx(0.4975, abs=1e-3)
+    # the mean hides which class failed: class 0 lost its only box, class 1 kept its own
+    assert m.class_map50 == pytest.approx({0: 0.0, 1: 0.995}, abs=1e-3)
 
 
 def test_agrees_with_ultralytics_ap_per_class():
@@ -36,6 +38,7 @@ def test_agrees_with_ultralytics_ap_per_class():
     res = metrics.ap_per_class(tp, conf, pcls, gcls)
     p, r, ap = res[2], res[3], res[5]
     assert ours.map50 == pytest.approx(ap[:, 0].mean(), abs=2e-3)
+    assert [ours.class_map50[c] for c in (0, 1)] == pytest.approx(ap[:, 0].tolist(), abs=2e-3)
     assert ours.map50_95 == pytest.approx(ap.mean(), abs=2e-3)
     assert ours.precision == pytest.approx(p.mean(), abs=2e-2)
     assert ours.recall == pytest.approx(r.mean(), abs=2e-2)

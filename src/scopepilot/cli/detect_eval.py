@@ -47,6 +47,7 @@ def detect_eval(
         from scopepilot.vision.ultralytics_detector import validate
 
         m = validate(data, model, imgsz=imgsz, conf=conf, iou=iou)
+        per_class, names = {}, []
     else:
         try:
             det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic)
@@ -65,8 +66,12 @@ def detect_eval(
             console.print(f"[red]error:[/red] {exc}")
             raise typer.Exit(2) from exc
         m = res.as_dict()
+        per_class, names = res.class_map50, list(det.class_names)
     table = Table(title=f"{model.name} on {data} ({split})")
     for k in ("precision", "recall", "mAP50", "mAP50-95"):
         table.add_column(k, justify="right")
     table.add_row(*(f"{m[k]:.3f}" for k in ("precision", "recall", "mAP50", "mAP50-95")))
     console.print(table)
+    if per_class:  # where the mean hides a weak class
+        console.print("mAP50 by class: " + ", ".join(
+            f"{names[c] if c < len(names) else c} {ap:.3f}" for c, ap in sorted(per_class.items())))

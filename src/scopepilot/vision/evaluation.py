@@ -10,7 +10,7 @@ and recall are reported at the confidence that maximizes the mean F1 over classe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -34,6 +34,8 @@ class DetectionMetrics:
     map50_95: float
     n_images: int
     n_labels: int
+    #: AP at IoU 0.5 of each class with ground truth (class id → AP); ``map50`` is their mean
+    class_map50: dict[int, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, float]:
         return {"precision": self.precision, "recall": self.recall, "mAP50": self.map50, "mAP50-95": self.map50_95}
@@ -112,7 +114,8 @@ def metrics_from_matches(tp: np.ndarray, conf: np.ndarray, pred_cls: np.ndarray,
     f1 = (2 * p * r / (p + r + 1e-16)).mean(axis=0)
     best = int(np.argmax(f1))
     return DetectionMetrics(float(p[:, best].mean()), float(r[:, best].mean()), float(ap[:, 0].mean()),
-                            float(ap.mean()), n_images, int(len(gt_cls)))
+                            float(ap.mean()), n_images, int(len(gt_cls)),
+                            {int(c): float(a) for c, a in zip(classes, ap[:, 0])})
 
 
 def _split_images(data_yaml: Path, split: str) -> list[Path]:
