@@ -32,14 +32,16 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
 
     first = yaml.safe_load((out / "args.yaml").read_text())
     assert first["optimizer"] == "auto" and first["warmup_epochs"] > 0
+    assert first["flipud"] == 0.0 and first["fliplr"] == 0.5  # up-down flips only when asked
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--model", str(out / "weights" / "best.pt"),
                                    "--epochs", "1", "--imgsz", "64", "--export-imgsz", "64,96", "--batch", "4",
-                                   "--workers", "0", "--threads", "1", "--out", str(tmp_path / "run2")])
+                                   "--workers", "0", "--threads", "1", "--flipud", "0.5", "--out", str(tmp_path / "run2")])
     assert res.exit_code == 0, res.output
     assert torch.get_num_threads() == 1
     torch.set_num_threads(threads_before)
     cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())
     assert cont["optimizer"] == "AdamW" and cont["lr0"] == FINETUNE_LR0 and cont["warmup_epochs"] == 0
+    assert cont["flipud"] == 0.5
     # ...and really starts from them (Ultralytics drops a .pt's weights unless pretrained is true)
     from ultralytics.nn.tasks import DetectionModel
 
@@ -77,3 +79,5 @@ def test_train_rejects_bad_arguments(tmp_path):
     data = write_yolo_dataset(tmp_path / "d", 1, 1)
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--export-imgsz", "100,50"])
     assert res.exit_code == 2 and "multiples of 32" in " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--flipud", "1.5"])
+    assert res.exit_code == 2 and "--flipud" in res.output

@@ -47,6 +47,7 @@ def train(
     out: Path = typer.Option(Path("runs/train"), "--out", help="Run folder: weights/best.pt and best.onnx."),
     seed: int = typer.Option(0, "--seed"),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="PyTorch CPU threads; default: every core (Ultralytics alone takes one fewer)."),
+    flipud: float = typer.Option(0.0, "--flipud", min=0.0, max=1.0, help="Probability of an up-down flip per training image (left-right flips stay at 0.5): a rolled scope shows instruments pointing any way."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import resolve_model_config
     from scopepilot.vision.ultralytics_detector import train as train_model
@@ -62,7 +63,7 @@ def train(
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
         result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
-                             export_imgsz=exp, threads=threads, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+                             export_imgsz=exp, threads=threads, flipud=flipud, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
     m = result.metrics
     console.print(f"weights {result.weights}\nonnx    {result.onnx}")
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")

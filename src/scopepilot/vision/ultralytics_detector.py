@@ -79,6 +79,7 @@ def train(
     export_imgsz: Sequence[int] | int | None = None,
     on_epoch: Callable[[int, int], None] | None = None,
     threads: int | None = None,
+    flipud: float = 0.0,
 ) -> TrainResult:
     """Train a detector from a model yaml (random init, offline) and export it to ONNX.
 
@@ -102,6 +103,12 @@ def train(
         take one core fewer, which on a 2-core machine halves the threads: forward and
         backward of ``scopepilot-nano`` at batch 16, 416 px run 1.27× faster with 2 threads
         than with 1 here (the data loading stays in the main process on a CPU).
+    flipud : float, optional
+        Probability of an up-down flip per training image (Ultralytics' ``flipud``; its
+        left-right flips stay at 0.5). An endoscope can be rolled to any angle, so the
+        instruments may point any way in the image; with both flips every view is also seen
+        rotated by 180°. (Ultralytics' ``degrees`` rotation would enlarge the boxes of thin
+        oblique jaws, so it stays off.)
 
     A ``.pt`` model continues training from its weights (*fine-tuning*), with
     ``FINETUNE_OPTIMIZER`` at ``FINETUNE_LR0`` and no warm-up. (Ultralytics loads the
@@ -124,7 +131,7 @@ def train(
         data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
         device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
         project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
-        close_mosaic=max(1, epochs // 4), cache="ram", **schedule,
+        close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, **schedule,
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
