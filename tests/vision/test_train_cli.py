@@ -68,7 +68,9 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     pt = tmp_path / "w.pt"
     pt.write_bytes((out / "weights" / "best.pt").read_bytes())
     export_onnx(pt, (64, 96), tmp_path / "w.onnx")
-    export_onnx(pt, (32, 64), tmp_path / "w_small.onnx")
+    res = CliRunner().invoke(app, ["export", str(pt), "--imgsz", "32,64", "--out", str(tmp_path / "w_small.onnx")])
+    assert res.exit_code == 0, res.output
+    assert "input 32x64" in res.output
     assert OnnxDetector(tmp_path / "w.onnx").input_hw == (64, 96)
     assert OnnxDetector(tmp_path / "w_small.onnx").input_hw == (32, 64)
 
@@ -81,3 +83,7 @@ def test_train_rejects_bad_arguments(tmp_path):
     assert res.exit_code == 2 and "multiples of 32" in " ".join(res.output.split())
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--flipud", "1.5"])
     assert res.exit_code == 2 and "--flipud" in res.output
+    res = CliRunner().invoke(app, ["export", str(tmp_path / "none.pt"), "--imgsz", "320", "--out", str(tmp_path / "x.onnx")])
+    assert res.exit_code == 2 and "not a .pt weights file" in " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["export", str(data), "--imgsz", "320", "--out", str(tmp_path / "x.onnx")])
+    assert res.exit_code == 2 and "not a .pt weights file" in " ".join(res.output.split())

@@ -70,6 +70,33 @@ def train(
 
 
 @app.command(
+    "export",
+    help=(
+        "Export trained weights (.pt, e.g. a run's weights/best.pt) to ONNX at one input size: "
+        "opset 17, static shape, no NMS in the graph, weights stored as float16 (float32 arithmetic). "
+        "The shipped detector's three files are one set of weights exported at 320,416 (default), "
+        "256,320 (fast) and 384,512 (accurate). Needs the 'train' extra."
+    ),
+)
+def export(
+    weights: Path = typer.Argument(..., help="Ultralytics .pt weights."),
+    imgsz: str = typer.Option(..., "--imgsz", help="ONNX input size N or H,W in pixels (multiples of 32), e.g. 320,416 for 4:3 frames."),
+    out: Path = typer.Option(..., "--out", help="ONNX file to write."),
+) -> None:
+    from scopepilot.vision.onnx_detector import OnnxDetector
+    from scopepilot.vision.ultralytics_detector import export_onnx
+
+    if not weights.is_file() or weights.suffix != ".pt":
+        raise typer.BadParameter(f"'{weights}' is not a .pt weights file", param_hint="WEIGHTS")
+    size = _parse_imgsz(imgsz)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    export_onnx(weights, size, out)
+    det = OnnxDetector(out)  # reads it back: what `track` and `simulate --vision` will load
+    h, w = det.input_hw
+    console.print(f"onnx    {out} (input {h}x{w}, classes {', '.join(det.class_names)})")
+
+
+@app.command(
     "make-tip-data",
     help=(
         "Generate a small labelled data set of synthetic instrument tips (grey shafts with jaws on a "
