@@ -1,29 +1,48 @@
-"""The shipped detector's two exports: same weights, same classes, the same tips on rendered views."""
+"""The shipped detector's three exports: same weights, same classes, each finds the rendered tips."""
 
 import numpy as np
+import pytest
 
 from render_testkit import initial_base_T_cam, ivd, tips_at
+from scopepilot.render.labels import VISIBLE, tip_labels
 from scopepilot.render.renderer import EndoscopeRenderer
 from scopepilot.render.scene import EndoscopeScene
 from scopepilot.sim.loop import ClosedLoopSimulator
-from scopepilot.vision import FAST_MODEL, SHIPPED_MODEL, OnnxDetector
+from scopepilot.vision import ACCURATE_MODEL, FAST_MODEL, SHIPPED_MODEL, OnnxDetector
 from scopepilot.vision.tip_tracks import greedy_match
 
+VIEWS = [(0.0, 0.0), (6.0, 1.5), (-6.0, 3.0), (10.0, 4.5)]  # (tilt about the RCM in degrees, time in s)
 
-def test_the_fast_export_finds_the_tips_the_default_finds():
+
+@pytest.fixture(scope="module")
+def views():
+    """IV-D's three instruments in four views: the frames and the centroids of their visible jaws."""
     sc = ivd()
-    default, fast = OnnxDetector(SHIPPED_MODEL, conf=0.25), OnnxDetector(FAST_MODEL, conf=0.25)
-    assert list(fast.class_names) == list(default.class_names) == ["grasper", "scissors"]
     scene = EndoscopeScene(sc)
     cam = ClosedLoopSimulator(sc).camera
-    found = agreed = 0
+    out = []
     with EndoscopeRenderer(scene, cam) as r:
-        for k, (tilt, t) in enumerate([(0.0, 0.0), (6.0, 1.5), (-6.0, 3.0), (10.0, 4.5)]):
-            scene.pose(initial_base_T_cam(sc, tilt_deg=tilt), tips_at(sc, t), t)
-            image = r.render(segmentation=False).bgr
-            a = np.array([[d.u, d.v] for d in default.detect(image)]).reshape(-1, 2)
-            b = np.array([[d.u, d.v] for d in fast.detect(image)]).reshape(-1, 2)
-            found += len(a)
-            agreed += len(greedy_match(a, b, 8.0))
-    assert found >= 8  # three instruments in four views: the default finds most of them
-    assert agreed >= 0.8 * found
+        for tilt, t in VIEWS:
+            T = initial_base_T_cam(sc, tilt_deg=tilt)
+            tips = tips_at(sc, t)
+            scene.pose(T, tips, t)
+            frame = r.render()
+            seen = [lab.centroid for lab in tip_labels(frame, scene, cam, T, tips)
+                    if lab.visibility == VISIBLE and lab.box is not None]
+            out.append((frame.bgr, np.array(seen, float).reshape(-1, 2)))
+    return out
+
+
+@pytest.mark.parametrize("path, input_hw", [(SHIPPED_MODEL, (320, 416)), (FAST_MODEL, (256, 320)),
+                                            (ACCURATE_MODEL, (384, 512))])
+def test_each_export_finds_the_rendered_tips(views, path, input_hw):
+    det = OnnxDetector(path, conf=0.25)
+    assert det.input_hw == input_hw
+    assert list(det.class_names) == ["grasper", "scissors"]
+    visible = found = 0
+    for image, centroids in views:
+        uv = np.array([[d.u, d.v] for d in det.detect(image)]).reshape(-1, 2)
+        visible += len(centroids)
+        found += len(greedy_match(centroids, uv, 12.0))  # a box centre on the jaws, not beside them
+    assert visible >= 9  # most of the three instruments are in view in the four views
+    assert found >= 0.8 * visible

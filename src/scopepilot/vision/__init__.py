@@ -22,6 +22,9 @@ SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
 SYNTHETIC_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-synthetic.onnx"
 #: the shipped detector's weights exported at 256×320: ≈ 1.5× faster, a little less accurate (its card)
 FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-256x320.onnx"
+#: the same weights exported at 384×512: its best mAP50, at ≈ 1.5× the default's detector time
+#: (too slow for `track`'s 30 frames/s on 2 cores; for offline video and evaluation)
+ACCURATE_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512.onnx"
 
 
 def load_detector(
