@@ -93,7 +93,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
     config : VisionLoopConfig, optional
     scene : SceneConfig, optional
         Default: ``SceneConfig(msaa_samples=0)``. The loop renders without anti-aliasing: the
-        shipped detector scores the same on such frames (HO-3 mAP50 0.825 against 0.819 on the
+        detector scores the same on such frames (HO-3 mAP50 0.847 against 0.851 on the
         anti-aliased set, docs/rendering.md) and each frame costs about a third less.
     frame_hook : callable, optional
         ``frame_hook(t, frame, perceived, tracked, true_uv, v_track_cam, held)`` for every
