@@ -1,6 +1,7 @@
 """Anti-aliasing (``SceneConfig.msaa_samples``): it changes the colour pass's edges, never the truth."""
 
 import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
 
 from render_testkit import initial_base_T_cam, ivd, tips_at
 from scopepilot.render.renderer import EndoscopeRenderer
@@ -25,12 +26,7 @@ def test_without_anti_aliasing_the_labels_are_the_same_and_only_edges_differ():
     diff = np.abs(a.bgr.astype(int) - b.bgr.astype(int)).max(axis=2)
     assert 0 < diff.mean() < 1.0
     # pixels whose 5×5 neighbourhood shows one geom only: anti-aliasing has nothing to blend there
-    g = a.geom
-    pad = np.pad(g, 2, mode="edge")
-    same = np.ones_like(g, bool)
-    for dy in range(5):
-        for dx in range(5):
-            same &= pad[dy:dy + g.shape[0], dx:dx + g.shape[1]] == g
+    same = maximum_filter(a.geom, 5, mode="nearest") == minimum_filter(a.geom, 5, mode="nearest")
     edges = ~same
     assert diff[edges].mean() > 5 * diff[same].mean()
     assert np.percentile(diff[same], 99) <= 2
