@@ -129,3 +129,22 @@ def test_cli_mixes_built_in_scenarios_and_scenario_files(tmp_path):
                                      "--out", str(tmp_path / "twice")])
     assert again.exit_code == 2
     assert "scenario name 'TR-1' is given twice" in " ".join(again.output.split())
+
+
+def test_classes_option_sets_every_label_and_names_the_field_when_wrong(tmp_path):
+    # --classes scissors exists to add examples of the weak class: every box must carry it
+    runner = CliRunner()
+    res = runner.invoke(app, ["dataset", "render", "--scenario", "IV-D", "--frames", "3", "--val-fraction", "0",
+                              "--classes", "scissors", "--out", str(tmp_path / "s")])
+    assert res.exit_code == 0, res.output
+    ids = [line.split()[0] for f in (tmp_path / "s" / "labels" / "train").glob("*.txt")
+           for line in f.read_text().splitlines()]
+    assert len(ids) >= 3 and set(ids) == {"1"}
+    scene = json.loads((tmp_path / "s" / "dataset.json").read_text())["config"]["scene"]
+    assert scene["classes"] == ["scissors"] * 3
+    for given, message in (("scissors,grasper", "scenario 'IV-D' has 3 instruments, got 2 classes"),
+                           ("knife", "--classes: unknown class 'knife'")):
+        bad = runner.invoke(app, ["dataset", "render", "--scenario", "IV-D", "--frames", "1", "--classes", given,
+                                  "--out", str(tmp_path / "bad")])
+        assert bad.exit_code == 2
+        assert message in " ".join(bad.output.split())

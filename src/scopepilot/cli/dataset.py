@@ -52,6 +52,10 @@ def render(
                                        help="Geometry randomization for training: per frame, every tip moved together "
                                             "by up to 40 mm sideways and 30 mm up or down, the instruments' trocars "
                                             "turned up to 60° about the RCM and moved 30 % in or out."),
+    classes: Optional[str] = typer.Option(None, "--classes", show_default="alternating grasper, scissors, grasper ...",
+                                          help="Instrument classes, comma-separated: one name for every instrument "
+                                               "(e.g. scissors, to add examples of a weak class), or one per "
+                                               "instrument of each scenario, in its order."),
 ) -> None:
     from scopepilot.render.dataset import VARY_GEOMETRY, DatasetConfig, render_dataset
     from scopepilot.render.scene import SceneConfig
@@ -69,8 +73,9 @@ def render(
             seen[sc.name] = given
         geometry = VARY_GEOMETRY if vary_geometry else {}
         cfgs = [DatasetConfig(frames=frames, seed=seed + k, val_fraction=val_fraction, randomize=randomize,
-                              scene=SceneConfig(texture_seed=texture_seed + k), **geometry)
-                for k in range(len(scenarios))]
+                              scene=SceneConfig(texture_seed=texture_seed + k, classes=_classes(classes, sc)),
+                              **geometry)
+                for k, sc in enumerate(scenarios)]
     except (ScenarioError, ValueError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(code=2)
@@ -86,6 +91,25 @@ def render(
                       f"visible {t['visible']}, hidden {t['hidden']}, outside {t['outside']}")
     print(f"data: {out / 'data.yaml'}")
     print(f"preview: {out / ('preview-' + scenarios[0].name + '.png' if mixed else 'preview.png')}")
+
+
+def _classes(option: str | None, scenario) -> list[str] | None:
+    """``--classes`` as the scene's class per instrument (None keeps the scene's alternation)."""
+    if option is None:
+        return None
+    from scopepilot.render.scene import CLASS_NAMES
+
+    names = [c.strip() for c in option.split(",") if c.strip()]
+    for c in names:
+        if c not in CLASS_NAMES:
+            raise ValueError(f"--classes: unknown class {c!r}; choose from {', '.join(CLASS_NAMES)}")
+    n = len(scenario.instruments)
+    if len(names) == 1:
+        return names * n
+    if len(names) != n:
+        raise ValueError(f"--classes: scenario {scenario.name!r} has {n} instruments, got {len(names)} classes "
+                         f"({option}); give one class for all or one per instrument")
+    return names
 
 
 @dataset_app.command("eval", help="""Tip localization of a detector on a rendered data set.
