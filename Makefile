@@ -38,7 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
 ## eval-detector: render the three held-out sets of the model card (once, into runs/) and score the
-## shipped detector on them: mAP50 class-wise and agnostic, Algorithm B tip error (runs/eval_detector.json)
+## shipped detector on them: mAP50 as Ultralytics validates (class-wise), one class per box and agnostic, Algorithm B tip error (runs/eval_detector.json)
 eval-detector: $(CORE)
 	$(BIN)/python benchmarks/eval_detector.py
 

@@ -1,8 +1,10 @@
 """``make eval-detector``: the shipped detector's figures on the three held-out rendered sets.
 
 Renders the held-out sets of the model card (once; they are kept under ``runs/``), then
-scores a detector on each: mAP with class-wise NMS (Ultralytics' validator convention) and
-class-agnostic NMS (one box per tip, as the pipeline runs), and the Algorithm B tips
+scores a detector on each: mAP decoded as Ultralytics' validator does (``classwise``: every
+class above the threshold a candidate, class-wise NMS; the figure to compare with published
+mAPs), with one class per box (``single_label``: what the pipeline acts on) and with
+class-agnostic NMS (``agnostic``: one box per tip, as the pipeline runs), and the Algorithm B tips
 (``scopepilot dataset eval``). Prints a table and writes ``runs/eval_detector.json``.
 
 - ``IV-C``: seed 001's two-instrument scenario. IV-D (in training) has the same two
@@ -62,8 +64,8 @@ def main(model: str | None = None) -> dict:
     for name, (scenario, frames, seed, tex, out) in HELD_OUT.items():
         render_if_missing(scenario, frames, seed, tex, out)
         row = {}
-        for nms, agnostic in (("classwise", False), ("agnostic", True)):
-            det = OnnxDetector(model_path, conf=0.001, iou=0.7, agnostic=agnostic)
+        for nms, agnostic, multi in (("classwise", False, True), ("single_label", False, False), ("agnostic", True, False)):
+            det = OnnxDetector(model_path, conf=0.001, iou=0.7, agnostic=agnostic, multi_label=multi)
             metrics = evaluate_detector(det, out / "data.yaml", "val")
             m = metrics.as_dict()
             row[nms] = {k: round(float(m[k]), 4) for k in ("precision", "recall", "mAP50", "mAP50-95")}
@@ -71,13 +73,14 @@ def main(model: str | None = None) -> dict:
         tips = evaluate_tips(out, model_path)
         row["tips"] = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in tips.items()}
         results[name] = row
-    print(f"{'set':6} {'mAP50 cw':>9} {'mAP50 ag':>9} {'mAP50-95':>9} {'AlgB→centroid med px':>21} {'matched':>9}"
-          "   mAP50 by class (cw)")
+    print(f"{'set':6} {'mAP50 cw':>9} {'1-label':>9} {'mAP50 ag':>9} {'mAP50-95':>9} {'AlgB→centroid med px':>21} "
+          f"{'matched':>9}   mAP50 by class (cw)")
     for name in HELD_OUT:
         r = results[name]
         t = r["tips"]
         by_class = ", ".join(f"{c} {ap:.3f}" for c, ap in r["classwise"]["mAP50_by_class"].items())
-        print(f"{name:6} {r['classwise']['mAP50']:9.3f} {r['agnostic']['mAP50']:9.3f} {r['classwise']['mAP50-95']:9.3f} "
+        print(f"{name:6} {r['classwise']['mAP50']:9.3f} {r['single_label']['mAP50']:9.3f} {r['agnostic']['mAP50']:9.3f} "
+              f"{r['classwise']['mAP50-95']:9.3f} "
               f"{t['barycenter_error_median_px']:21.2f} {t['barycenter_matched']:>4}/{t['visible_tips']:<4}   {by_class}")
     RUNS.mkdir(exist_ok=True)
     (RUNS / "eval_detector.json").write_text(json.dumps(results, indent=2))

@@ -118,3 +118,21 @@ def test_decoder_matches_ultralytics_on_yolo11_and_v5u_heads(arch, frames, tmp_p
         theirs = r.boxes.xyxy.numpy()[np.argsort(-r.boxes.conf.numpy(), kind="stable")]
         assert len(ours) == len(theirs) > 50
         assert np.max(np.abs(np.array([d.xyxy for d in ours]) - theirs)) <= 1.0
+
+
+def test_multi_label_decoding_keeps_every_class_above_conf(synthetic_model):
+    # Ultralytics' validator scores a box for each class that passes conf; one class per box
+    # (the pipeline's decoding) drops the runner-up, which costs AP when the classes are close
+    raw = np.zeros((6, 3), np.float32)
+    raw[:4, 0], raw[4:, 0] = (100, 100, 20, 20), (0.6, 0.5)      # two close class scores
+    raw[:4, 1], raw[4:, 1] = (300, 200, 20, 20), (0.1, 0.0005)   # runner-up below conf
+    raw[:, 2] = np.nan                                           # NaN candidates are dropped
+    decoded = {}
+    for name, kw in (("multi", dict(agnostic=False, multi_label=True)), ("single", dict(agnostic=False)),
+                     ("agnostic", dict(agnostic=True, multi_label=True))):
+        det = OnnxDetector(synthetic_model, conf=0.001, **kw)
+        decoded[name] = sorted((d.class_id, round(d.confidence, 4), round(d.xyxy[0])) for d in
+                               det.decode(raw, (1.0, 1.0), (0.0, 0.0), (640, 480)))
+    assert decoded["multi"] == [(0, 0.1, 290), (0, 0.6, 90), (1, 0.5, 90)]
+    assert decoded["single"] == [(0, 0.1, 290), (0, 0.6, 90)]
+    assert decoded["agnostic"] == decoded["single"]  # one box per place: the runner-up class is suppressed

@@ -20,8 +20,11 @@ console = Console()
     help=(
         "Score a tip detector on the validation split of an Ultralytics data.yaml and print precision, "
         "recall, mAP50 and mAP50-95. An .onnx model is scored through scopepilot's own ONNX Runtime "
-        "path (letterbox, decoding, NMS: what `track` runs), with Ultralytics' metric definitions; a .pt "
-        "model through Ultralytics' validator (needs the 'train' extra)."
+        "path (letterbox, decoding, NMS: what `track` runs), decoded and scored as Ultralytics' validator "
+        "does (every class above --conf a candidate, class-wise NMS, its AP definitions), so that its "
+        "figures compare with the validator's and with published mAPs; --single-label and --agnostic "
+        "score the one-class-per-box output the pipeline acts on. A .pt model goes through Ultralytics' "
+        "validator (needs the 'train' extra)."
     ),
 )
 def detect_eval(
@@ -32,6 +35,7 @@ def detect_eval(
     iou: float = typer.Option(0.7, "--iou", min=0.01, max=1.0, help="NMS IoU threshold."),
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Input size for .pt models (px)."),
     agnostic: bool = typer.Option(False, "--agnostic", help="Class-agnostic NMS (one box per tip, as `track` runs) instead of the class-wise NMS of Ultralytics' validator."),
+    single_label: bool = typer.Option(False, "--single-label", help="One class per box, the best (what the pipeline acts on), instead of every class above --conf as Ultralytics' validator decodes; --agnostic implies it."),
 ) -> None:
     from scopepilot.vision import SHIPPED_MODEL, ModelLoadError, OnnxDetector
     from scopepilot.vision.evaluation import class_names_match, evaluate_detector
@@ -50,7 +54,7 @@ def detect_eval(
         per_class, names = {}, []
     else:
         try:
-            det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic)
+            det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
         except ModelLoadError as exc:
             console.print(f"[red]error:[/red] {exc}")
             raise typer.Exit(2) from exc

@@ -88,6 +88,11 @@ class OnnxDetector:
         Class-agnostic NMS (default): one box per tip even when the classes compete, so
         a tip is not counted twice in the fusion. ``False`` is Ultralytics' default
         (class-wise NMS).
+    multi_label : bool
+        Keep every class whose score passes ``conf`` as its own candidate box, not only the
+        best one (default ``False``: one class per box, what the pipeline acts on). ``True``
+        with ``agnostic=False`` is how Ultralytics' validator decodes for mAP, so that a
+        box whose two class scores are close still counts for its true class.
     spin : bool
         Let idle ONNX Runtime worker threads busy-wait. Fastest on an otherwise idle CPU
         (8.4 vs 11.6 ms per frame with 2 threads on the 2-core target), but 2–3× slower
@@ -106,6 +111,7 @@ class OnnxDetector:
         class_names: Sequence[str] | None = None,
         spin: bool = False,
         agnostic: bool = True,
+        multi_label: bool = False,
     ) -> None:
         if not 0.0 <= conf <= 1.0 or not 0.0 < iou <= 1.0:
             raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
@@ -114,6 +120,7 @@ class OnnxDetector:
         if self.threads < 1:
             raise ValueError(f"onnx detector: threads must be >= 1, got {threads}")
         self.spin = bool(spin)
+        self.multi_label = bool(multi_label)
         self.agnostic = bool(agnostic)
         self._override_names = list(class_names) if class_names is not None else None
         self._open()
@@ -187,12 +194,18 @@ class OnnxDetector:
     ) -> list[Detection]:
         """Turn raw ``(4 + C, N)`` output into detections in source-image pixels."""
         scores = raw[4:]
-        cls = scores.argmax(axis=0)
-        conf = scores[cls, np.arange(scores.shape[1])]
-        keep = (conf > self.conf) & np.all(np.isfinite(raw), axis=0)  # NaN candidates are dropped
-        if not np.any(keep):
+        finite = np.all(np.isfinite(raw), axis=0)  # NaN candidates are dropped
+        if self.multi_label:
+            cls, anchor = np.nonzero((scores > self.conf) & finite)
+            conf = scores[cls, anchor]
+        else:
+            cls = scores.argmax(axis=0)
+            conf = scores[cls, np.arange(scores.shape[1])]
+            anchor = np.flatnonzero((conf > self.conf) & finite)
+            conf, cls = conf[anchor], cls[anchor]
+        if anchor.size == 0:
             return []
-        boxes, conf, cls = raw[:4, keep].T.astype(np.float64), conf[keep], cls[keep]
+        boxes = raw[:4, anchor].T.astype(np.float64)
         # NMS in letterboxed pixels on unclipped boxes, then undo the letterbox and clip:
         # the order Ultralytics uses, so that both keep the same boxes
         rects = np.stack([boxes[:, 0] - boxes[:, 2] / 2, boxes[:, 1] - boxes[:, 3] / 2, boxes[:, 2], boxes[:, 3]], 1)
