@@ -27,3 +27,17 @@ def test_detect_eval_prints_metrics_of_the_synthetic_model(tmp_path):
 def test_detect_eval_missing_files(tmp_path):
     res = CliRunner().invoke(app, ["detect-eval", "--data", str(tmp_path / "x.yaml")])
     assert res.exit_code == 2 and "not found" in " ".join(res.output.split())  # rich wraps long paths
+
+
+def test_detect_eval_decodes_as_the_validator_unless_told_single_label(tmp_path):
+    from scopepilot.vision import OnnxDetector
+    from scopepilot.vision.evaluation import evaluate_detector
+
+    data = write_yolo_dataset(tmp_path / "d", 1, 24, seed=42)
+    for flags, kw in (([], dict(agnostic=False, multi_label=True)), (["--single-label"], dict(agnostic=False)),
+                      (["--agnostic"], dict(agnostic=True))):
+        res = CliRunner().invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), *flags])
+        assert res.exit_code == 0, res.output
+        map50 = [float(x) for x in re.findall(r"│\s+([01]\.\d{3})\s+", res.output)][2]
+        expected = evaluate_detector(OnnxDetector(SYNTHETIC_MODEL, conf=0.001, iou=0.7, **kw), data).map50
+        assert map50 == pytest.approx(expected, abs=6e-4), flags
