@@ -17,9 +17,10 @@ def test_multi_label_map_agrees_with_ultralytics_validator(tmp_path):
     ul = pytest.importorskip("ultralytics")
     render_dataset(load_scenario(HO3), tmp_path, DatasetConfig(frames=40, seed=5, val_fraction=0.95))
     data = tmp_path / "data.yaml"
-    ours = evaluate_detector(OnnxDetector(SHIPPED_MODEL, conf=0.001, iou=0.7, agnostic=False, multi_label=True), data)
+    det = OnnxDetector(SHIPPED_MODEL, conf=0.001, iou=0.7, agnostic=False, multi_label=True)
+    ours = evaluate_detector(det, data)
     res = ul.YOLO(str(SHIPPED_MODEL), task="detect").val(
-        data=str(data), imgsz=list(OnnxDetector(SHIPPED_MODEL).input_hw), batch=1, conf=0.001, iou=0.7,
+        data=str(data), imgsz=list(det.input_hw), batch=1, conf=0.001, iou=0.7,
         rect=False, device="cpu", plots=False, verbose=False, workers=0, project=tempfile.mkdtemp())
     p, r, map50, map5095 = res.box.mean_results()
     assert ours.map50 == pytest.approx(map50, abs=0.01)
