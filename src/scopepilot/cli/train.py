@@ -1,4 +1,4 @@
-"""``scopepilot train`` (offline YOLO training + ONNX export) and ``scopepilot make-tip-data``."""
+"""``scopepilot train`` (offline YOLO training), ``export`` (ONNX), ``average`` (model soups) and ``make-tip-data``."""
 
 from __future__ import annotations
 
@@ -94,6 +94,29 @@ def export(
     det = OnnxDetector(out)  # reads it back: what `track` and `simulate --vision` will load
     h, w = det.input_hw
     console.print(f"onnx    {out} (input {h}x{w}, classes {', '.join(det.class_names)})")
+
+
+@app.command(
+    "average",
+    help=(
+        "Average the weights of several checkpoints of one network into one .pt (a uniform "
+        "'model soup'): epochs of a fine-tuning run, or runs fine-tuned from the same weights. "
+        "The result is often better than each of them; score it (`scopepilot export`, then "
+        "`scopepilot detect-eval`) before using it. Networks trained from different random "
+        "initializations do not average. Needs the 'train' extra."
+    ),
+)
+def average(
+    weights: list[Path] = typer.Argument(..., help="Two or more Ultralytics .pt files of the same architecture and classes."),
+    out: Path = typer.Option(..., "--out", help="The averaged .pt to write."),
+) -> None:
+    from scopepilot.vision.ultralytics_detector import average_checkpoints
+
+    try:
+        average_checkpoints(weights, out)
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="WEIGHTS") from exc
+    console.print(f"weights {out} (the mean of {len(weights)} checkpoints)")
 
 
 @app.command(

@@ -135,13 +135,70 @@ def train(
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
-    # score the exported file through the inference path `track` uses (Ultralytics' own
-    # validator cannot feed a rectangular static ONNX input)
+    # score the exported file through the inference path `track` uses
     from scopepilot.vision.evaluation import evaluate_detector  # noqa: PLC0415
     from scopepilot.vision.onnx_detector import OnnxDetector  # noqa: PLC0415
 
     metrics = evaluate_detector(OnnxDetector(onnx_path, conf=0.001, iou=0.7), data).as_dict()
     return TrainResult(best, onnx_path, metrics)
+
+
+def average_checkpoints(weights: Sequence[str | Path], out_path: str | Path) -> Path:
+    """Average the weights of several checkpoints of one network (a uniform *model soup*).
+
+    Parameters
+    ----------
+    weights : sequence of paths
+        Ultralytics ``.pt`` files of the same architecture and classes, typically epochs of
+        one fine-tuning run or runs fine-tuned from the same weights. Of a checkpoint saved
+        during training the EMA weights are taken (what its export would use).
+    out_path : path
+        The averaged checkpoint, a finished ``.pt`` (no optimizer state) that
+        :func:`export_onnx`, ``scopepilot export`` and further training read.
+
+    Every floating-point tensor, BatchNorm statistics included, becomes the mean of the
+    inputs' (computed in float32, stored as float16 as Ultralytics stores weights); integer
+    buffers are the first file's. Averaging works for weights that lie in one basin of the
+    loss, which fine-tuning from common weights gives (Wortsman et al., "Model soups",
+    ICML 2022); two networks trained from different random initializations average to
+    nonsense, and nothing here can detect that, so score the result before using it.
+    """
+    import copy  # noqa: PLC0415
+
+    import torch  # noqa: PLC0415
+
+    _ultralytics()  # unpickling a checkpoint needs ultralytics' classes
+    paths = [Path(w) for w in weights]
+    if len(paths) < 2:
+        raise ValueError(f"give at least two checkpoints to average, got {len(paths)}")
+    nets, ckpts = [], []
+    for p in paths:
+        if not p.is_file():
+            raise FileNotFoundError(f"checkpoint '{p}' not found")
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+        net = (ckpt.get("ema") or ckpt.get("model")) if isinstance(ckpt, dict) else None
+        if net is None or not hasattr(net, "state_dict"):
+            raise ValueError(f"'{p}' is not an Ultralytics checkpoint (no 'ema' or 'model' network in it)")
+        nets.append(net.float())
+        ckpts.append(ckpt)
+    ref = nets[0].state_dict()
+    for p, net in zip(paths[1:], nets[1:]):
+        sd = net.state_dict()
+        if set(sd) != set(ref) or any(sd[k].shape != ref[k].shape for k in ref):
+            raise ValueError(f"'{p}' is not the architecture of '{paths[0]}': only checkpoints of one network can be averaged")
+        if dict(getattr(net, "names", {})) != dict(getattr(nets[0], "names", {})):
+            raise ValueError(f"'{p}' has classes {net.names}, '{paths[0]}' has {nets[0].names}: they must be the same")
+    states = [n.state_dict() for n in nets]
+    mean = {k: (torch.stack([s[k] for s in states]).mean(0) if v.is_floating_point() else v) for k, v in ref.items()}
+    soup = copy.deepcopy(nets[0])
+    soup.load_state_dict(mean)
+    out = dict(ckpts[-1])
+    # a finished checkpoint: the network under "model", nothing to resume
+    out.update(model=soup.half(), ema=None, optimizer=None, scaler=None, updates=None,
+               best_fitness=None, stopper=None, averaged_from=[str(p) for p in paths])
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save(out, out_path)
+    return Path(out_path)
 
 
 def export_onnx(weights: str | Path, imgsz: Sequence[int] | int, out_path: str | Path, fp16_weights: bool = True) -> Path:
