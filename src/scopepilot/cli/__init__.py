@@ -10,6 +10,7 @@ from scopepilot.cli import scenario as _scenario  # noqa: F401  (registers `scen
 from scopepilot.cli import detect_eval as _detect_eval  # noqa: F401  (registers `detect-eval`)
 from scopepilot.cli import track as _track  # noqa: F401  (registers `track`)
 from scopepilot.cli import train as _train  # noqa: F401  (registers `train`, `make-tip-data`)
+from scopepilot.cli import export as _export  # noqa: F401  (registers `export`, `average`, `quantize`)
 from scopepilot.cli import dataset as _dataset  # noqa: F401  (registers `dataset render`)
 
 

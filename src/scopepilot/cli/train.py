@@ -1,4 +1,4 @@
-"""``scopepilot train`` (offline YOLO training), ``export`` (ONNX), ``average`` (model soups) and ``make-tip-data``."""
+"""``scopepilot train`` (offline YOLO training) and ``scopepilot make-tip-data``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from scopepilot.cli.app import app
 console = Console(stderr=True)
 
 
-def _parse_imgsz(text: str) -> int | tuple[int, int]:
+def parse_imgsz(text: str) -> int | tuple[int, int]:
     parts = [p for p in text.replace("x", ",").split(",") if p]
     try:
         vals = [int(p) for p in parts]
@@ -58,7 +58,7 @@ def train(
         resolve_model_config(model)
     except FileNotFoundError as exc:
         raise typer.BadParameter(str(exc), param_hint="--model") from exc
-    exp = _parse_imgsz(export_imgsz) if export_imgsz else None
+    exp = parse_imgsz(export_imgsz) if export_imgsz else None
     columns = [TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn()]
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
@@ -67,56 +67,6 @@ def train(
     m = result.metrics
     console.print(f"weights {result.weights}\nonnx    {result.onnx}")
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")
-
-
-@app.command(
-    "export",
-    help=(
-        "Export trained weights (.pt, e.g. a run's weights/best.pt) to ONNX at one input size: "
-        "opset 17, static shape, no NMS in the graph, weights stored as float16 (float32 arithmetic). "
-        "The shipped detector's three files are one set of weights exported at 320,416 (default), "
-        "256,320 (fast) and 384,512 (accurate). Needs the 'train' extra."
-    ),
-)
-def export(
-    weights: Path = typer.Argument(..., help="Ultralytics .pt weights."),
-    imgsz: str = typer.Option(..., "--imgsz", help="ONNX input size N or H,W in pixels (multiples of 32), e.g. 320,416 for 4:3 frames."),
-    out: Path = typer.Option(..., "--out", help="ONNX file to write."),
-) -> None:
-    from scopepilot.vision.onnx_detector import OnnxDetector
-    from scopepilot.vision.ultralytics_detector import export_onnx
-
-    if not weights.is_file() or weights.suffix != ".pt":
-        raise typer.BadParameter(f"'{weights}' is not a .pt weights file", param_hint="WEIGHTS")
-    size = _parse_imgsz(imgsz)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    export_onnx(weights, size, out)
-    det = OnnxDetector(out)  # reads it back: what `track` and `simulate --vision` will load
-    h, w = det.input_hw
-    console.print(f"onnx    {out} (input {h}x{w}, classes {', '.join(det.class_names)})")
-
-
-@app.command(
-    "average",
-    help=(
-        "Average the weights of several checkpoints of one network into one .pt (a uniform "
-        "'model soup'): epochs of a fine-tuning run, or runs fine-tuned from the same weights. "
-        "The result is often better than each of them; score it (`scopepilot export`, then "
-        "`scopepilot detect-eval`) before using it. Networks trained from different random "
-        "initializations do not average. Needs the 'train' extra."
-    ),
-)
-def average(
-    weights: list[Path] = typer.Argument(..., help="Two or more Ultralytics .pt files of the same architecture and classes."),
-    out: Path = typer.Option(..., "--out", help="The averaged .pt to write."),
-) -> None:
-    from scopepilot.vision.ultralytics_detector import average_checkpoints
-
-    try:
-        average_checkpoints(weights, out)
-    except (FileNotFoundError, ValueError) as exc:
-        raise typer.BadParameter(str(exc), param_hint="WEIGHTS") from exc
-    console.print(f"weights {out} (the mean of {len(weights)} checkpoints)")
 
 
 @app.command(

@@ -118,7 +118,8 @@ def metrics_from_matches(tp: np.ndarray, conf: np.ndarray, pred_cls: np.ndarray,
                             {int(c): float(a) for c, a in zip(classes, ap[:, 0])})
 
 
-def _split_images(data_yaml: Path, split: str) -> list[Path]:
+def split_images(data_yaml: Path, split: str) -> list[Path]:
+    """The image files of one split of an Ultralytics data.yaml, sorted."""
     cfg = yaml.safe_load(data_yaml.read_text())
     root = Path(cfg.get("path") or data_yaml.parent)
     if not root.is_absolute():
@@ -146,7 +147,7 @@ def evaluate_detector(detector: Detector, data_yaml: str | Path, split: str = "v
 
     The detector's own confidence threshold applies; use a low one (e.g. 0.001) for mAP.
     """
-    files = _split_images(Path(data_yaml), split)[:max_images]
+    files = split_images(Path(data_yaml), split)[:max_images]
     tps, confs, pcls, gcls = [], [], [], []
     for n, f in enumerate(files):
         img = cv2.imread(str(f), cv2.IMREAD_COLOR)
