@@ -35,8 +35,11 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     assert first["flipud"] == 0.0 and first["fliplr"] == 0.5  # up-down flips only when asked
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--model", str(out / "weights" / "best.pt"),
                                    "--epochs", "1", "--imgsz", "64", "--export-imgsz", "64,96", "--batch", "4",
-                                   "--workers", "0", "--threads", "1", "--flipud", "0.5", "--out", str(tmp_path / "run2")])
+                                   "--workers", "0", "--threads", "1", "--flipud", "0.5", "--save-epochs",
+                                   "--out", str(tmp_path / "run2")])
     assert res.exit_code == 0, res.output
+    assert (tmp_path / "run2" / "weights" / "epoch0.pt").is_file()  # --save-epochs keeps each epoch
+    assert not list((out / "weights").glob("epoch*.pt"))  # ...and only then
     assert torch.get_num_threads() == 1
     torch.set_num_threads(threads_before)
     cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())

@@ -48,6 +48,7 @@ def train(
     seed: int = typer.Option(0, "--seed"),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="PyTorch CPU threads; default: every core (Ultralytics alone takes one fewer)."),
     flipud: float = typer.Option(0.0, "--flipud", min=0.0, max=1.0, help="Probability of an up-down flip per training image (left-right flips stay at 0.5): a rolled scope shows instruments pointing any way."),
+    save_epochs: bool = typer.Option(False, "--save-epochs", help="Also keep each epoch's weights as weights/epoch0.pt, epoch1.pt, ... (counted from 0), e.g. for `scopepilot average`."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import resolve_model_config
     from scopepilot.vision.ultralytics_detector import train as train_model
@@ -63,7 +64,7 @@ def train(
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
         result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
-                             export_imgsz=exp, threads=threads, flipud=flipud, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+                             export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
     m = result.metrics
     console.print(f"weights {result.weights}\nonnx    {result.onnx}")
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")

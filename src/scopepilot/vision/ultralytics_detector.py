@@ -80,6 +80,7 @@ def train(
     on_epoch: Callable[[int, int], None] | None = None,
     threads: int | None = None,
     flipud: float = 0.0,
+    save_epochs: bool = False,
 ) -> TrainResult:
     """Train a detector from a model yaml (random init, offline) and export it to ONNX.
 
@@ -109,6 +110,9 @@ def train(
         instruments may point any way in the image; with both flips every view is also seen
         rotated by 180°. (Ultralytics' ``degrees`` rotation would enlarge the boxes of thin
         oblique jaws, so it stays off.)
+    save_epochs : bool, optional
+        Also keep every epoch's weights, ``weights/epoch0.pt``, ``epoch1.pt``, … (Ultralytics
+        counts from 0), e.g. to average the last few (:func:`average_checkpoints`).
 
     A ``.pt`` model continues training from its weights (*fine-tuning*), with
     ``FINETUNE_OPTIMIZER`` at ``FINETUNE_LR0`` and no warm-up. (Ultralytics loads the
@@ -131,7 +135,8 @@ def train(
         data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
         device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
         project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
-        close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, **schedule,
+        close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, save_period=1 if save_epochs else -1,
+        **schedule,
     )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
