@@ -136,3 +136,21 @@ def test_multi_label_decoding_keeps_every_class_above_conf(synthetic_model):
     assert decoded["multi"] == [(0, 0.1, 290), (0, 0.6, 90), (1, 0.5, 90)]
     assert decoded["single"] == [(0, 0.1, 290), (0, 0.6, 90)]
     assert decoded["agnostic"] == decoded["single"]  # one box per place: the runner-up class is suppressed
+
+
+def test_an_int8_model_warns_on_an_x86_cpu_without_vnni(monkeypatch):
+    import warnings
+
+    from scopepilot.vision import FLOAT_MODEL, SHIPPED_MODEL
+    from scopepilot.vision import onnx_detector as od
+
+    monkeypatch.setattr(od, "_x86_cpu_flags", lambda: {"sse4_2", "avx2", "fma"})
+    with pytest.warns(RuntimeWarning, match="no VNNI.*FLOAT_MODEL"):
+        od.OnnxDetector(SHIPPED_MODEL)  # the default is int8
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        od.OnnxDetector(FLOAT_MODEL)  # float: nothing to warn about
+        monkeypatch.setattr(od, "_x86_cpu_flags", lambda: {"avx2", "avx512_vnni"})
+        od.OnnxDetector(SHIPPED_MODEL)
+        monkeypatch.setattr(od, "_x86_cpu_flags", lambda: None)  # ARM, macOS: cannot tell, so silent
+        od.OnnxDetector(SHIPPED_MODEL)

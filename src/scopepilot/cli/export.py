@@ -18,8 +18,9 @@ console = Console(stderr=True)
     help=(
         "Export trained weights (.pt, e.g. a run's weights/best.pt) to ONNX at one input size: "
         "opset 17, static shape, no NMS in the graph, weights stored as float16 (float32 arithmetic). "
-        "The shipped detector's three files are one set of weights exported at 320,416 (default), "
-        "256,320 (fast) and 384,512 (accurate). Needs the 'train' extra."
+        "The shipped detector's three files are one set of weights exported at 384,512, then quantized "
+        "(`scopepilot quantize`) for the default, kept in float as the reference, and exported at "
+        "320,416 and quantized for the fast file. Needs the 'train' extra."
     ),
 )
 def export(

@@ -16,15 +16,17 @@ from scopepilot.vision.fusion import FusionConfig, TrackingPoint, fuse
 from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
 from scopepilot.vision.pipeline import FrameResult, PerceptionConfig, TipPipeline
 
-#: The default detector, trained on rendered endoscope views (``vision/models/scopepilot-nano.md``).
+#: The default detector, trained on rendered endoscope views (``vision/models/scopepilot-nano.md``):
+#: 384×512 input, int8 (``scopepilot quantize``), as fast as a float 320×416 export on a CPU
+#: with int8 dot-product instructions (VNNI, AMX) and as accurate as the float 384×512 one.
 SHIPPED_MODEL = Path(__file__).with_name("models") / "scopepilot-nano.onnx"
 #: The same network trained on the synthetic generator (``vision/models/scopepilot-nano-synthetic.md``).
 SYNTHETIC_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-synthetic.onnx"
-#: the shipped detector's weights exported at 256×320: ≈ 1.5× faster, a little less accurate (its card)
-FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-256x320.onnx"
-#: the same weights exported at 384×512: its best mAP50, at ≈ 1.5× the default's detector time
-#: (too slow for `track`'s 30 frames/s on 2 cores; for offline video and evaluation)
-ACCURATE_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512.onnx"
+#: the shipped weights at 320×416, int8: ≈ 0.7× the default's detector time, a little less accurate
+FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-320x416-int8.onnx"
+#: the shipped weights at 384×512 in float, the file the default is quantized from: the reference,
+#: and the choice on an x86 CPU without VNNI, where ONNX Runtime's int8 kernels may saturate
+FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512-float.onnx"
 
 
 def load_detector(
@@ -59,6 +61,6 @@ def load_detector(
 
 __all__ = [
     "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
-    "FAST_MODEL", "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
+    "FAST_MODEL", "FLOAT_MODEL", "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
     "fuse", "load_detector", "locate_tip",
 ]

@@ -14,6 +14,8 @@ so worker processes can each hold one.
 from __future__ import annotations
 
 import ast
+import platform
+import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -67,6 +69,41 @@ def _names_from_metadata(meta: dict[str, str], n_classes: int) -> list[str]:
         except (ValueError, SyntaxError):
             pass
     return [f"class{i}" for i in range(n_classes)]
+
+
+#: x86 CPU flags of the int8 dot-product instructions ONNX Runtime's U8S8 kernels need to be exact
+INT8_DOT_FLAGS = frozenset({"avx512_vnni", "avx_vnni", "amx_int8"})
+
+
+def _x86_cpu_flags() -> set[str] | None:
+    """The CPU's flags on x86 Linux; ``None`` where they cannot be read (other systems, ARM)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return None
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    line = next((ln for ln in text.splitlines() if ln.startswith("flags")), None)
+    return set(line.split(":", 1)[1].split()) if line else None
+
+
+def warn_if_int8_unsafe(model_path: Path, meta: dict[str, str]) -> None:
+    """Warn when an int8 model will run on an x86 CPU without VNNI.
+
+    There ONNX Runtime computes uint8 × int8 products with an instruction (VPMADDUBSW) that
+    saturates its 16-bit pair sums, so the detector's outputs may differ from those the card
+    reports; the float file of the same weights avoids it.
+    """
+    if "quantization" not in meta:
+        return
+    flags = _x86_cpu_flags()
+    if flags is not None and not flags & INT8_DOT_FLAGS:
+        warnings.warn(
+            f"model '{model_path.name}' is int8 but this x86 CPU has no VNNI instructions: ONNX Runtime's int8 "
+            "kernels may saturate here and lose accuracy; use the float file of the same weights "
+            "(scopepilot.vision.FLOAT_MODEL, `--model .../scopepilot-nano-384x512-float.onnx`)",
+            RuntimeWarning, stacklevel=3,
+        )
 
 
 class OnnxDetector:
@@ -165,6 +202,7 @@ class OnnxDetector:
         if len(names) != n_classes:
             raise ModelLoadError(f"model '{p}': {n_classes} class channels but {len(names)} class names")
         self._names = names
+        warn_if_int8_unsafe(p, meta)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
