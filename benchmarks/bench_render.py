@@ -5,7 +5,7 @@ The vision loop runs with the shipped detector (the system) and with the mask pe
 (segmentation of the render, no network) in the same run, on the default
 ``VisionLoopConfig`` (30 Hz camera, truth scored every 3rd frame), without a recorder.
 
-Usage: ``PYTHONPATH=src python benchmarks/bench_render.py [--frames N] [--duration S]``
+Usage: ``PYTHONPATH=src python benchmarks/bench_render.py [--frames N] [--duration S] [--model M.onnx]``
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds of the vision loop")
+    ap.add_argument("--model", default=None, help="detector ONNX file for the vision loop (default: the shipped one)")
     args = ap.parse_args(argv)
 
     from scopepilot.render.gl import GL_BACKEND
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
 
     short = type(sc).model_validate({**sc.model_dump(), "duration": args.duration})
     for perception in ("detector", "mask"):
-        m = VisionLoopSimulator(short, make_perception(perception)).run().metrics
+        m = VisionLoopSimulator(short, make_perception(perception, args.model if perception == "detector" else None)).run().metrics
         print(f"  vision loop ({perception}, 30 Hz camera, {args.duration:.0f} s of IV-D): real-time factor "
               f"{m['realtime_factor']:.2f} (render {m['render_ms_median']:.1f} ms, perception "
               f"{m['perception_compute_ms_median']:.1f} ms per frame; inside R {m['inside_R_fraction']:.3f}, "
