@@ -51,8 +51,11 @@ def test_each_export_finds_the_rendered_tips(views, path, input_hw):
 def test_the_int8_default_boxes_what_its_float_original_boxes(views):
     """The default is FLOAT_MODEL quantized: on rendered views its boxes sit on the float file's."""
     onnx = pytest.importorskip("onnx")
-    meta = {p.key: p.value for p in onnx.load(str(SHIPPED_MODEL)).metadata_props}
-    assert meta["quantization"].startswith("int8")
+    def meta(path):
+        return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+
+    assert meta(SHIPPED_MODEL)["quantization"].startswith("int8")
+    assert meta(FAST_MODEL)["quantization"].startswith("int8") and "quantization" not in meta(FLOAT_MODEL)
     int8, ref = OnnxDetector(SHIPPED_MODEL, conf=0.25), OnnxDetector(FLOAT_MODEL, conf=0.25)
     n_ref = n_both = 0
     shifts = []

@@ -83,3 +83,6 @@ def test_average_rejects_what_cannot_be_averaged(tmp_path):
     junk = tmp_path / "junk.pt"
     torch.save({"weights": [1, 2, 3]}, junk)
     assert "not an Ultralytics checkpoint" in err(a, junk)
+    text = tmp_path / "download.pt"
+    text.write_text("<html>404</html>")  # a failed download saved under the checkpoint's name
+    assert "could not be read as a checkpoint" in err(a, text)

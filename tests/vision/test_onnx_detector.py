@@ -144,13 +144,20 @@ def test_an_int8_model_warns_on_an_x86_cpu_without_vnni(monkeypatch):
     from scopepilot.vision import FLOAT_MODEL, SHIPPED_MODEL
     from scopepilot.vision import onnx_detector as od
 
-    monkeypatch.setattr(od, "_x86_cpu_flags", lambda: {"sse4_2", "avx2", "fma"})
-    with pytest.warns(RuntimeWarning, match="no VNNI.*FLOAT_MODEL"):
-        od.OnnxDetector(SHIPPED_MODEL)  # the default is int8
+    import pickle
+
+    monkeypatch.setattr(od, "_x86_cpu_flags", lambda: frozenset({"sse4_2", "avx2", "fma"}))
+    monkeypatch.setattr(od, "_WARNED_INT8", set())
+    with pytest.warns(RuntimeWarning, match="no VNNI.*FLOAT_MODEL") as rec:
+        det = od.OnnxDetector(SHIPPED_MODEL)  # the default is int8
+    assert rec[0].filename == __file__  # it points at the line that loaded the model
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        od.OnnxDetector(SHIPPED_MODEL)  # once per file and process...
+        pickle.loads(pickle.dumps(det))  # ...not again in each worker it is sent to
+        monkeypatch.setattr(od, "_WARNED_INT8", set())
         od.OnnxDetector(FLOAT_MODEL)  # float: nothing to warn about
-        monkeypatch.setattr(od, "_x86_cpu_flags", lambda: {"avx2", "avx512_vnni"})
+        monkeypatch.setattr(od, "_x86_cpu_flags", lambda: frozenset({"avx2", "avx512_vnni"}))
         od.OnnxDetector(SHIPPED_MODEL)
         monkeypatch.setattr(od, "_x86_cpu_flags", lambda: None)  # ARM, macOS: cannot tell, so silent
         od.OnnxDetector(SHIPPED_MODEL)

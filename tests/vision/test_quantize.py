@@ -82,6 +82,13 @@ def test_restoring_float16_weights_is_exact(tmp_path):
     np.testing.assert_array_equal(a, b)
 
 
+def test_quantizing_twice_is_refused(quantized, tmp_path):
+    _, int8 = quantized
+    res = CliRunner().invoke(app, ["quantize", str(int8), "--calibration", str(tmp_path), "--out", str(tmp_path / "o.onnx")])
+    assert res.exit_code == 2 and "already quantized" in _text(res)
+    assert "MODEL" in _text(res)  # the argument at fault, not --calibration
+
+
 def test_quantize_rejects_bad_inputs(tmp_path):
     runner = CliRunner()
     out = tmp_path / "o.onnx"

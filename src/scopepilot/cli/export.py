@@ -59,6 +59,8 @@ def average(
 
     try:
         average_checkpoints(weights, out)
+    except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
+        raise typer.BadParameter(f"{exc}; install the training extra: pip install 'scopepilot[train]'") from exc
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="WEIGHTS") from exc
     console.print(f"weights {out} (the mean of {len(weights)} checkpoints)")
@@ -79,7 +81,7 @@ def quantize(
     model: Path = typer.Argument(..., help="Float ONNX export (`scopepilot export`)."),
     calibration: Path = typer.Option(..., "--calibration", help="Ultralytics data.yaml (its train folders) or a folder of images to calibrate on."),
     out: Path = typer.Option(..., "--out", help="The int8 ONNX file to write."),
-    frames: int = typer.Option(128, "--frames", min=1, help="Calibration frames, drawn at random from the training images."),
+    frames: int = typer.Option(128, "--frames", min=1, help="Calibration frames, drawn at random from the data file's training split or the folder."),
     seed: int = typer.Option(0, "--seed", help="Which calibration frames are drawn."),
 ) -> None:
     from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
@@ -91,8 +93,12 @@ def quantize(
         raise typer.BadParameter(str(exc), param_hint="MODEL") from exc
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        with console.status(f"calibrating on {frames} frames and quantizing"):
+        with console.status("calibrating and quantizing"):
             quantize_int8(model, calibration, out, frames=frames, seed=seed)
+    except ImportError as exc:
+        raise typer.BadParameter(f"{exc}; install the 'onnx' package: pip install 'scopepilot[train]'") from exc
+    except ModelLoadError as exc:
+        raise typer.BadParameter(str(exc), param_hint="MODEL") from exc
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--calibration") from exc
     det = OnnxDetector(out)

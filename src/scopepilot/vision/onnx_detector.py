@@ -14,6 +14,7 @@ so worker processes can each hold one.
 from __future__ import annotations
 
 import ast
+import functools
 import platform
 import warnings
 from pathlib import Path
@@ -75,7 +76,8 @@ def _names_from_metadata(meta: dict[str, str], n_classes: int) -> list[str]:
 INT8_DOT_FLAGS = frozenset({"avx512_vnni", "avx_vnni", "amx_int8"})
 
 
-def _x86_cpu_flags() -> set[str] | None:
+@functools.lru_cache(maxsize=1)
+def _x86_cpu_flags() -> frozenset[str] | None:
     """The CPU's flags on x86 Linux; ``None`` where they cannot be read (other systems, ARM)."""
     if platform.machine().lower() not in ("x86_64", "amd64"):
         return None
@@ -84,25 +86,29 @@ def _x86_cpu_flags() -> set[str] | None:
     except OSError:
         return None
     line = next((ln for ln in text.splitlines() if ln.startswith("flags")), None)
-    return set(line.split(":", 1)[1].split()) if line else None
+    return frozenset(line.split(":", 1)[1].split()) if line else None
 
 
-def warn_if_int8_unsafe(model_path: Path, meta: dict[str, str]) -> None:
-    """Warn when an int8 model will run on an x86 CPU without VNNI.
+_WARNED_INT8: set[Path] = set()  # once per file and process, not once per detector or worker
+
+
+def warn_if_int8_unsafe(model_path: Path, meta: dict[str, str], stacklevel: int = 2) -> None:
+    """Warn when a file written by ``scopepilot quantize`` will run on an x86 CPU without VNNI.
 
     There ONNX Runtime computes uint8 × int8 products with an instruction (VPMADDUBSW) that
-    saturates its 16-bit pair sums, so the detector's outputs may differ from those the card
-    reports; the float file of the same weights avoids it.
+    saturates its 16-bit pair sums, so the detector's outputs may differ from those measured
+    on a VNNI CPU; the float export of the same weights avoids it.
     """
-    if "quantization" not in meta:
+    if "quantization" not in meta or model_path.resolve() in _WARNED_INT8:
         return
     flags = _x86_cpu_flags()
     if flags is not None and not flags & INT8_DOT_FLAGS:
+        _WARNED_INT8.add(model_path.resolve())
         warnings.warn(
             f"model '{model_path.name}' is int8 but this x86 CPU has no VNNI instructions: ONNX Runtime's int8 "
-            "kernels may saturate here and lose accuracy; use the float file of the same weights "
-            "(scopepilot.vision.FLOAT_MODEL, `--model .../scopepilot-nano-384x512-float.onnx`)",
-            RuntimeWarning, stacklevel=3,
+            "kernels may saturate here and lose accuracy; use a float export of the same weights (for the "
+            "shipped detector scopepilot.vision.FLOAT_MODEL, `--model .../scopepilot-nano-384x512-float.onnx`)",
+            RuntimeWarning, stacklevel=stacklevel + 1,
         )
 
 
@@ -161,6 +167,7 @@ class OnnxDetector:
         self.agnostic = bool(agnostic)
         self._override_names = list(class_names) if class_names is not None else None
         self._open()
+        warn_if_int8_unsafe(self.model_path, self._meta, stacklevel=2)  # at the caller's line; not on unpickling
 
     def _open(self) -> None:
         import onnxruntime as ort  # noqa: PLC0415  (kept local so pickling stays cheap)
@@ -202,7 +209,7 @@ class OnnxDetector:
         if len(names) != n_classes:
             raise ModelLoadError(f"model '{p}': {n_classes} class channels but {len(names)} class names")
         self._names = names
-        warn_if_int8_unsafe(p, meta)
+        self._meta = dict(meta)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

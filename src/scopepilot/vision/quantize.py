@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from scopepilot.vision.evaluation import split_images
+from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
 from scopepilot.vision.sources import IMAGE_SUFFIXES
 
 
@@ -80,7 +81,7 @@ def head_decoding_nodes(model) -> list[str]:  # noqa: ANN001
     names = [n.name for n in model.graph.node]
     dfl = next((n for n in names if "/dfl/" in n), None)
     if dfl is None:
-        raise ValueError("no DFL node found: only Ultralytics Detect heads (YOLOv8 / YOLO11 layout) can be quantized here")
+        raise ModelLoadError("no DFL node found: only Ultralytics Detect heads (YOLOv8 / YOLO11 layout) can be quantized here")
     prefix = dfl[: dfl.index("/dfl/") + 1]
     return [n for n in names if n.startswith(prefix) and not n.startswith(prefix + "cv")]
 
@@ -113,13 +114,13 @@ def quantize_int8(
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process  # noqa: PLC0415
 
-    from scopepilot.vision.onnx_detector import OnnxDetector  # noqa: PLC0415
-
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
     detector = OnnxDetector(model_path)  # validates the file (ModelLoadError) and gives the letterbox
-    images = calibration_images(calibration, frames, seed)
     meta = {p.key: p.value for p in onnx.load(str(model_path)).metadata_props}
+    if "quantization" in meta:
+        raise ModelLoadError(f"model '{model_path}' is already quantized ({meta['quantization']}); quantize its float export")
+    images = calibration_images(calibration, frames, seed)
 
     class _Frames(CalibrationDataReader):
         def __init__(self) -> None:

@@ -180,7 +180,10 @@ def average_checkpoints(weights: Sequence[str | Path], out_path: str | Path) -> 
     for p in paths:
         if not p.is_file():
             raise FileNotFoundError(f"checkpoint '{p}' not found")
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+        try:
+            ckpt = torch.load(p, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001  (torch raises several unrelated types for a bad file)
+            raise ValueError(f"'{p}' could not be read as a checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from exc
         net = (ckpt.get("ema") or ckpt.get("model")) if isinstance(ckpt, dict) else None
         if net is None or not hasattr(net, "state_dict"):
             raise ValueError(f"'{p}' is not an Ultralytics checkpoint (no 'ema' or 'model' network in it)")
@@ -199,7 +202,7 @@ def average_checkpoints(weights: Sequence[str | Path], out_path: str | Path) -> 
     soup.load_state_dict(mean)
     out = dict(ckpts[-1])
     # a finished checkpoint: the network under "model", nothing to resume
-    out.update(model=soup.half(), ema=None, optimizer=None, scaler=None, updates=None,
+    out.update(model=soup.half(), ema=None, optimizer=None, scaler=None, updates=None, epoch=-1,
                best_fitness=None, stopper=None, averaged_from=[str(p) for p in paths])
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     torch.save(out, out_path)
