@@ -1,7 +1,7 @@
 """Static int8 quantization of an ONNX tip detector (ONNX Runtime, QDQ format).
 
 Why: on a CPU with int8 dot-product instructions (AVX-512 VNNI, AVX-VNNI, AMX) ONNX Runtime
-runs the quantized convolutions about 1.8× faster than float32, so a detector can take a
+runs the quantized network 1.3–1.8× faster than float32, so a detector can take a
 larger input in the same time. The shipped default is the 384×512 export quantized this
 way: as fast as the float 320×416 export, as accurate as the float 384×512 one (its card).
 
