@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -59,7 +60,8 @@ def main(argv: list[str] | None = None) -> None:
     short = type(sc).model_validate({**sc.model_dump(), "duration": args.duration})
     for perception in ("detector", "mask"):
         m = VisionLoopSimulator(short, make_perception(perception, args.model if perception == "detector" else None)).run().metrics
-        print(f"  vision loop ({perception}, 30 Hz camera, {args.duration:.0f} s of IV-D): real-time factor "
+        which = perception if perception == "mask" else f"detector {Path(args.model).name if args.model else 'shipped'}"
+        print(f"  vision loop ({which}, 30 Hz camera, {args.duration:.0f} s of IV-D): real-time factor "
               f"{m['realtime_factor']:.2f} (render {m['render_ms_median']:.1f} ms, perception "
               f"{m['perception_compute_ms_median']:.1f} ms per frame; inside R {m['inside_R_fraction']:.3f}, "
               f"recall {m['detection_recall']:.3f}, Algorithm B error {m['barycenter_error_median_px']:.1f} px)")

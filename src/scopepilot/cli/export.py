@@ -71,9 +71,10 @@ def average(
     help=(
         "Quantize an ONNX detector export to int8 (ONNX Runtime static quantization, QDQ): the "
         "convolutions in int8 with ranges calibrated on training frames, the head's box and score "
-        "decoding in float. On a CPU with VNNI or AMX int8 instructions it runs about 1.8x faster "
+        "decoding in float. On a CPU with VNNI or AMX int8 instructions it runs 1.3-1.8x faster "
         "than float at nearly the same mAP; the shipped default is the 384x512 export quantized "
-        "this way. Score the result with `scopepilot detect-eval`. Needs the 'onnx' package (the "
+        "this way (on an x86 CPU without VNNI int8 may lose accuracy: keep the float file there). "
+        "Score the result with `scopepilot detect-eval`. Needs the 'onnx' package (the "
         "'train' extra); the quantized file runs on plain onnxruntime."
     ),
 )
