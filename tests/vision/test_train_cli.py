@@ -40,6 +40,17 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     assert res.exit_code == 0, res.output
     assert (tmp_path / "run2" / "weights" / "epoch0.pt").is_file()  # --save-epochs keeps each epoch
     assert not list((out / "weights").glob("epoch*.pt"))  # ...and only then
+    # an epoch file (its network under "ema", optimizer state beside it) averages with a finished
+    # checkpoint (network under "model"): the soup is the mean of the two networks
+    from scopepilot.vision.ultralytics_detector import average_checkpoints
+
+    epoch0 = tmp_path / "run2" / "weights" / "epoch0.pt"
+    average_checkpoints([out / "weights" / "best.pt", epoch0], tmp_path / "soup.pt")
+    ck = [torch.load(p, weights_only=False) for p in (out / "weights" / "best.pt", epoch0, tmp_path / "soup.pt")]
+    assert ck[1]["ema"] is not None and ck[2]["epoch"] == -1
+    k = "model.0.conv.weight"
+    a, b, m = ck[0]["model"].state_dict()[k].float(), ck[1]["ema"].state_dict()[k].float(), ck[2]["model"].state_dict()[k].float()
+    assert not torch.allclose(a, b) and torch.allclose(m, (a + b) / 2, atol=2e-3)
     assert torch.get_num_threads() == 1
     torch.set_num_threads(threads_before)
     cont = yaml.safe_load((tmp_path / "run2" / "args.yaml").read_text())
