@@ -13,6 +13,15 @@ from scopepilot.cli.train import parse_imgsz
 console = Console(stderr=True)
 
 
+def _report(onnx_path: Path, kind: str = "") -> None:
+    """Read the written file back, as `track` and `simulate --vision` will load it, and say what it is."""
+    from scopepilot.vision.onnx_detector import OnnxDetector
+
+    det = OnnxDetector(onnx_path)
+    h, w = det.input_hw
+    console.print(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)})")
+
+
 @app.command(
     "export",
     help=(
@@ -28,7 +37,6 @@ def export(
     imgsz: str = typer.Option(..., "--imgsz", help="ONNX input size N or H,W in pixels (multiples of 32), e.g. 320,416 for 4:3 frames."),
     out: Path = typer.Option(..., "--out", help="ONNX file to write."),
 ) -> None:
-    from scopepilot.vision.onnx_detector import OnnxDetector
     from scopepilot.vision.ultralytics_detector import export_onnx
 
     if not weights.is_file() or weights.suffix != ".pt":
@@ -36,9 +44,7 @@ def export(
     size = parse_imgsz(imgsz)
     out.parent.mkdir(parents=True, exist_ok=True)
     export_onnx(weights, size, out)
-    det = OnnxDetector(out)  # reads it back: what `track` and `simulate --vision` will load
-    h, w = det.input_hw
-    console.print(f"onnx    {out} (input {h}x{w}, classes {', '.join(det.class_names)})")
+    _report(out)
 
 
 @app.command(
@@ -85,13 +91,9 @@ def quantize(
     frames: int = typer.Option(128, "--frames", min=1, help="Calibration frames, drawn at random from the data file's training split or the folder."),
     seed: int = typer.Option(0, "--seed", help="Which calibration frames are drawn."),
 ) -> None:
-    from scopepilot.vision.onnx_detector import ModelLoadError, OnnxDetector
+    from scopepilot.vision.onnx_detector import ModelLoadError
     from scopepilot.vision.quantize import quantize_int8
 
-    try:
-        OnnxDetector(model)
-    except ModelLoadError as exc:
-        raise typer.BadParameter(str(exc), param_hint="MODEL") from exc
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         with console.status("calibrating and quantizing"):
@@ -102,6 +104,4 @@ def quantize(
         raise typer.BadParameter(str(exc), param_hint="MODEL") from exc
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--calibration") from exc
-    det = OnnxDetector(out)
-    h, w = det.input_hw
-    console.print(f"onnx    {out} (int8, input {h}x{w}, classes {', '.join(det.class_names)})")
+    _report(out, "int8, ")

@@ -117,7 +117,8 @@ def quantize_int8(
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
     detector = OnnxDetector(model_path)  # validates the file (ModelLoadError) and gives the letterbox
-    meta = {p.key: p.value for p in onnx.load(str(model_path)).metadata_props}
+    model = onnx.load(str(model_path))
+    meta = {p.key: p.value for p in model.metadata_props}
     if "quantization" in meta:
         raise ModelLoadError(f"model '{model_path}' is already quantized ({meta['quantization']}); quantize its float export")
     images = calibration_images(calibration, frames, seed)
@@ -134,7 +135,6 @@ def quantize_int8(
             return None
 
     with tempfile.TemporaryDirectory(prefix="scopepilot-quant-") as scratch:
-        model = onnx.load(str(model_path))
         restore_fp32_weights(model)
         fp32 = Path(scratch) / "fp32.onnx"
         onnx.save(model, str(fp32))

@@ -189,14 +189,13 @@ def average_checkpoints(weights: Sequence[str | Path], out_path: str | Path) -> 
             raise ValueError(f"'{p}' is not an Ultralytics checkpoint (no 'ema' or 'model' network in it)")
         nets.append(net.float())
         ckpts.append(ckpt)
-    ref = nets[0].state_dict()
-    for p, net in zip(paths[1:], nets[1:]):
-        sd = net.state_dict()
+    states = [n.state_dict() for n in nets]
+    ref = states[0]
+    for p, net, sd in zip(paths[1:], nets[1:], states[1:]):
         if set(sd) != set(ref) or any(sd[k].shape != ref[k].shape for k in ref):
             raise ValueError(f"'{p}' is not the architecture of '{paths[0]}': only checkpoints of one network can be averaged")
         if dict(getattr(net, "names", {})) != dict(getattr(nets[0], "names", {})):
             raise ValueError(f"'{p}' has classes {net.names}, '{paths[0]}' has {nets[0].names}: they must be the same")
-    states = [n.state_dict() for n in nets]
     mean = {k: (torch.stack([s[k] for s in states]).mean(0) if v.is_floating_point() else v) for k, v in ref.items()}
     soup = copy.deepcopy(nets[0])
     soup.load_state_dict(mean)
