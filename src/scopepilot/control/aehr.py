@@ -27,8 +27,9 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
+from scopepilot.config import ConfigModel, Meters, MetersPerSecond, Ratio
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.control.definition import DefinitionParams, definition_rate, sharpness_step
 from scopepilot.control.hand_eye import HandEyeParams, roll_rate
@@ -36,14 +37,13 @@ from scopepilot.control.space_vector import SpaceVectorParams, direction, tracki
 from scopepilot.control.state import ControllerMemory, LensCommand, ScopeState, TipObservation
 
 
-class SafeBandParams(BaseModel):
+class SafeBandParams(ConfigModel):
     """The safe band of the insertion depth (m); the alert bounds come from the safety layer."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
-    d_safe_min: float = Field(0.04, gt=0.0)
-    d_safe_max: float = Field(0.15, gt=0.0)
-    v_max: float | None = Field(None, gt=0.0, description="speed of λ_safe (m/s); default the tracking V_max")
+    d_safe_min: Meters = Field(0.04, gt=0.0)
+    d_safe_max: Meters = Field(0.15, gt=0.0)
+    v_max: MetersPerSecond | None = Field(None, gt=0.0, description="speed of λ_safe (m/s); default the tracking V_max")
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafeBandParams":
@@ -52,20 +52,19 @@ class SafeBandParams(BaseModel):
         return self
 
 
-class AehrParams(BaseModel):
+class AehrParams(ConfigModel):
     """Parameters of seed 000's controller (SI units)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["aehr"] = "aehr"
     tracking: SpaceVectorParams = Field(default_factory=SpaceVectorParams)
-    eta_track: float = Field(1.0, gt=0.0)
-    eta_def: float = Field(1.5, gt=0.0)
-    eta_safe: float = Field(2.0, gt=0.0)
+    eta_track: Ratio = Field(1.0, gt=0.0)
+    eta_def: Ratio = Field(1.5, gt=0.0)
+    eta_safe: Ratio = Field(2.0, gt=0.0)
     definition: DefinitionParams = Field(default_factory=DefinitionParams)
     safe_band: SafeBandParams = Field(default_factory=SafeBandParams)
     hand_eye: HandEyeParams = Field(default_factory=HandEyeParams)
-    confidence_floor: float = Field(0.0, ge=0.0, le=1.0, description="tips below this confidence are dropped")
+    confidence_floor: Ratio = Field(0.0, ge=0.0, le=1.0, description="tips below this confidence are dropped")
 
     @model_validator(mode="after")
     def _priorities(self) -> "AehrParams":

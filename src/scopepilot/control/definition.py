@@ -23,28 +23,29 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from scopepilot.config import ConfigModel, Meters, MetersPerSecond, Ratio
 
 
-class DefinitionParams(BaseModel):
+class DefinitionParams(ConfigModel):
     """Focus control parameters (SI units)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool = True
     mode: Literal["depth", "sharpness"] = "depth"
-    d_foc: float = Field(0.08, gt=0.0, description="focus distance of the scope (m)")
-    eta_0: float = Field(0.15, gt=0.0, lt=1.0, description="dead band of the normalised defocus")
-    v_max: float | None = Field(None, gt=0.0, description="speed of λ_def (m/s); default the tracking V_max")
-    sharpness_tolerance: float = Field(0.2, gt=0.0, lt=1.0,
+    d_foc: Meters = Field(0.08, gt=0.0, description="focus distance of the scope (m)")
+    eta_0: Ratio = Field(0.15, gt=0.0, lt=1.0, description="dead band of the normalised defocus")
+    v_max: MetersPerSecond | None = Field(None, gt=0.0, description="speed of λ_def (m/s); default the tracking V_max")
+    sharpness_tolerance: Ratio = Field(0.2, gt=0.0, lt=1.0,
                                        description="sharpness mode: search again when the image is this much blurrier "
                                                    "than at the locked peak")
-    edge_taper: float = Field(0.005, ge=0.0, description=(
+    edge_taper: Meters = Field(0.005, ge=0.0, description=(
         "the definition term's axial speed tapers to zero over this distance (m) before the safe band's edge; "
         "0 gives the seed's pure bang-bang, which chatters against λ_safe when d_foc lies beyond the band"))
-    reversal_margin: float = Field(0.01, ge=0.0, lt=1.0,
+    reversal_margin: Ratio = Field(0.01, ge=0.0, lt=1.0,
                                    description="sharpness mode: reverse only on a drop larger than this share (noise)")
-    min_speed_share: float = Field(0.05, gt=0.0, lt=1.0,
+    min_speed_share: Ratio = Field(0.05, gt=0.0, lt=1.0,
                                    description="sharpness mode: the search locks once its speed falls below this share")
 
 

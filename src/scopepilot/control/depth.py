@@ -25,24 +25,25 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from scopepilot.config import ConfigModel, Meters, MetersPerSecond, Ratio
 
 ZoomMode = Literal["hold", "in", "out"]
 
 
-class ZoomParams(BaseModel):
+class ZoomParams(ConfigModel):
     """Zoom term of the depth law (inside ``[l_lo, l_hi]``)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool = True
-    speed: float = Field(0.01, ge=0.0, description="largest zoom speed (m/s)")
-    out_start: float = Field(1.0, gt=0, description="retract when spread > out_start·R")
-    out_stop: float = Field(0.8, gt=0, description="stop retracting when spread < out_stop·R")
-    in_start: float = Field(0.5, gt=0, description="advance when every tip d < in_start·r")
-    in_stop: float = Field(1.0, gt=0, description="stop advancing when a tip d > in_stop·r")
-    min_clearance: float = Field(0.03, ge=0.0, description="no advance when a tip is nearer the lens than this (m)")
-    taper: float = Field(0.005, gt=0.0, description="zoom speed tapers to zero over this distance at the band ends (m)")
+    speed: MetersPerSecond = Field(0.01, ge=0.0, description="largest zoom speed (m/s)")
+    out_start: Ratio = Field(1.0, gt=0, description="retract when spread > out_start·R")
+    out_stop: Ratio = Field(0.8, gt=0, description="stop retracting when spread < out_stop·R")
+    in_start: Ratio = Field(0.5, gt=0, description="advance when every tip d < in_start·r")
+    in_stop: Ratio = Field(1.0, gt=0, description="stop advancing when a tip d > in_stop·r")
+    min_clearance: Meters = Field(0.03, ge=0.0, description="no advance when a tip is nearer the lens than this (m)")
+    taper: Meters = Field(0.005, gt=0.0, description="zoom speed tapers to zero over this distance at the band ends (m)")
 
     @model_validator(mode="after")
     def _hysteresis(self) -> "ZoomParams":
@@ -53,7 +54,7 @@ class ZoomParams(BaseModel):
         return self
 
 
-class DepthParams(BaseModel):
+class DepthParams(ConfigModel):
     """Theorem 2 band and zoom (SI units).
 
     Parameters
@@ -70,14 +71,13 @@ class DepthParams(BaseModel):
         Speed of the band's ramps (m/s); default the tracking ``V_max``.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool = True
-    L1: float = Field(0.05, gt=0.0)
-    safety_ratio: float = Field(0.8, gt=0.0, lt=1.0)
-    F1: float | None = Field(None, gt=0.0)
-    F2_fraction: float = Field(0.5, gt=0.0, lt=1.0)
-    v_max: float | None = Field(None, gt=0.0)
+    L1: Meters = Field(0.05, gt=0.0)
+    safety_ratio: Ratio = Field(0.8, gt=0.0, lt=1.0)
+    F1: Meters | None = Field(None, gt=0.0)
+    F2_fraction: Ratio = Field(0.5, gt=0.0, lt=1.0)
+    v_max: MetersPerSecond | None = Field(None, gt=0.0)
     zoom: ZoomParams = Field(default_factory=ZoomParams)
 
     @model_validator(mode="after")

@@ -16,21 +16,21 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from scopepilot.config import ConfigModel, Hertz, Radians, RadiansPerSecond, Ratio
 from scopepilot.robot.rcm import wrap_angle
 
 
-class HandEyeParams(BaseModel):
+class HandEyeParams(ConfigModel):
     """Roll control. ``mode: b4`` imposes ψ = ψ_ref (seed 001); ``coordination`` is seed 000's law."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     mode: Literal["coordination", "b4"] = "coordination"
-    k_beta: float = Field(2.0, gt=0.0, description="gain k_β (1/s)")
-    omega_max: float = Field(0.5, gt=0.0, description="ω_max (rad/s)")
-    beta_0: float = Field(0.02, ge=0.0, description="dead band β_0 (rad)")
-    eta_coor: float = Field(1.0, gt=0.0, description="η_coor")
+    k_beta: Hertz = Field(2.0, gt=0.0, description="gain k_β (1/s)")
+    omega_max: RadiansPerSecond = Field(0.5, gt=0.0, description="ω_max (rad/s)")
+    beta_0: Radians = Field(0.02, ge=0.0, description="dead band β_0 (rad)")
+    eta_coor: Ratio = Field(1.0, gt=0.0, description="η_coor")
 
 
 def roll_error(psi: float, psi_ref: float) -> float:

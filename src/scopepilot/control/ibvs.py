@@ -21,23 +21,23 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from scopepilot.config import ConfigModel, Hertz, Meters, MetersPerSecond
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.control.space_vector import SpaceVectorParams, tracking_weights
 from scopepilot.control.state import ControllerMemory, LensCommand, ScopeState, TipObservation
 
 
-class IbvsParams(BaseModel):
+class IbvsParams(ConfigModel):
     """IBVS parameters: gain, depth estimate and a speed cap."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["ibvs"] = "ibvs"
-    gain: float = Field(2.0, gt=0.0, description="λ (1/s)")
+    gain: Hertz = Field(2.0, gt=0.0, description="λ (1/s)")
     depth: Literal["true", "estimate"] = Field("true", description="Z from the scene when known, or the estimate")
-    depth_estimate: float = Field(0.08, gt=0.0, description="Z used when depth is 'estimate' or unknown (m)")
-    v_max: float = Field(0.2, gt=0.0, description="cap on the lens speed (m/s)")
+    depth_estimate: Meters = Field(0.08, gt=0.0, description="Z used when depth is 'estimate' or unknown (m)")
+    v_max: MetersPerSecond = Field(0.2, gt=0.0, description="cap on the lens speed (m/s)")
     tracking: SpaceVectorParams = Field(default_factory=SpaceVectorParams,
                                         description="only its weighting and r/R (for metrics) are used")
 

@@ -23,13 +23,14 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from scopepilot.config import ConfigModel
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.control.speed_profile import SpeedProfile
 
 
-class SpaceVectorParams(BaseModel):
+class SpaceVectorParams(ConfigModel):
     """Parameters of the space-vector law.
 
     Parameters
@@ -41,7 +42,6 @@ class SpaceVectorParams(BaseModel):
         ``class priority × detection confidence``.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     profile: SpeedProfile = Field(default_factory=SpeedProfile)
     weighting: Literal["equal", "priority"] = "equal"

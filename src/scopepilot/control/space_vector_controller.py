@@ -12,18 +12,18 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from scopepilot.config import ConfigModel
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.control.depth import DepthParams, axial_speed, next_zoom_mode
 from scopepilot.control.space_vector import SpaceVectorParams, tracking_velocity, tracking_weights
 from scopepilot.control.state import ControllerMemory, LensCommand, ScopeState, TipObservation
 
 
-class SpaceVectorControllerParams(BaseModel):
+class SpaceVectorControllerParams(ConfigModel):
     """Parameters of seed 001's controller (SI units)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["space-vector"] = "space-vector"
     tracking: SpaceVectorParams = Field(default_factory=SpaceVectorParams)

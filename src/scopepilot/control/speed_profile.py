@@ -20,12 +20,14 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from scopepilot.config import ConfigModel, MetersPerSecond, Pixels, Ratio
 
 ProfileKind = Literal["exponential", "linear", "smoothstep"]
 
 
-class SpeedProfile(BaseModel):
+class SpeedProfile(ConfigModel):
     """Lens speed as a function of a tip's pixel distance ``d`` from the image centre.
 
     Parameters
@@ -48,13 +50,12 @@ class SpeedProfile(BaseModel):
     (0.0, 0.2)
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: ProfileKind = "exponential"
-    r_px: float = Field(60.0, gt=0, description="inner radius r (px): no motion inside")
-    R_px: float = Field(200.0, gt=0, description="outer radius R (px): full speed outside")
-    v_max: float = Field(0.2, gt=0, le=1.0, description="V_max (m/s)")
-    K: float = Field(3.0, gt=0, lt=10, description="shape of the exponential ramp, 0 < K < 10")
+    r_px: Pixels = Field(60.0, gt=0, description="inner radius r (px): no motion inside")
+    R_px: Pixels = Field(200.0, gt=0, description="outer radius R (px): full speed outside")
+    v_max: MetersPerSecond = Field(0.2, gt=0, le=1.0, description="V_max (m/s)")
+    K: Ratio = Field(3.0, gt=0, lt=10, description="shape of the exponential ramp, 0 < K < 10")
 
     @model_validator(mode="after")
     def _radii_ordered(self) -> "SpeedProfile":

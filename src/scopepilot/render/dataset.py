@@ -48,7 +48,7 @@ from scopepilot.sim.scenario import Scenario
 class DatasetConfig(BaseModel):
     """What to render (SI units)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     frames: int = Field(100, ge=1, le=1_000_000)
     seed: int = 0

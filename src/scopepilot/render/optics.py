@@ -35,7 +35,7 @@ from scopepilot.vision.sharpness import blur_sigma
 class OpticsConfig(BaseModel):
     """Which effects are on, and how strong (SI units; blur in px)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     specular: bool = True
     specular_strength: float = Field(0.8, ge=0.0, le=2.0)

@@ -52,7 +52,7 @@ CV_R_MJ = np.diag([1.0, -1.0, -1.0])
 class SceneConfig(BaseModel):
     """How a scenario is dressed for rendering (SI units; every field has a documented default)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     texture_seed: int = 0
     texture_size: int = Field(1024, ge=32, le=2048)

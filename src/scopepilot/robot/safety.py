@@ -1,4 +1,4 @@
-"""The one place where motion is made safe (joint limits, speeds, insertion band, RCM).
+"""The one place where motion is made safe (joint limits, speeds, insertion band, tissue, RCM).
 
 Every controller's command and every backend go through :class:`SafetyLayer`
 (via :class:`scopepilot.robot.safe_arm.SafeArm`). Given the measured joints and a
@@ -6,17 +6,21 @@ requested lens target it returns a joint target that
 
 1. keeps the shaft through the RCM: the target pose is built by the RCM map of B.3–B.5
    from the lens position, so a measured RCM error is corrected at the next step;
-2. keeps the insertion depth ``l`` inside the hard band ``[insertion_min, insertion_max]``
-   and short of the tissue (``tissue distance − clearance``) — a motion that would worsen
-   ``l`` outside the band is refused (its axial part is removed), a motion that improves
-   it is let through;
-3. honours the joint position limits (the IK only returns branches inside them) and the
+2. keeps the insertion depth ``l`` inside the hard band ``[insertion_min, insertion_max]``:
+   a motion that would worsen ``l`` outside the band is refused (its axial part is
+   removed), a motion that improves it is let through;
+3. keeps the lens ``tissue_clearance`` away from the tissue by the *shortest* distance, for
+   every motion, sideways ones included: a target nearer than that is pushed back out
+   along the surface's normal (the lateral part of the motion is kept, so the lens slides
+   along the tissue instead of freezing); a lens already nearer (a real arm pushed by
+   hand) may only move away;
+4. honours the joint position limits (the IK only returns branches inside them) and the
    joint speed limits, by scaling the whole lens step down uniformly (the direction of the
    lens motion is kept, and the RCM stays exact), never by clipping joints one by one; a
    measured RCM error too large to remove within one period is removed over several, at
    the speed limit, never made worse;
-4. is verified after the fact: the planned pose's RCM error, joint limits and speeds are
-   checked again, and a plan that fails a check is replaced by holding still.
+5. is verified after the fact: the planned pose's RCM error, tissue clearance, joint limits
+   and speeds are checked again, and a plan that fails a check is replaced by holding still.
 """
 
 from __future__ import annotations
@@ -26,20 +30,25 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
+from scopepilot.config import ConfigModel, Meters, MetersPerSecond, RadiansPerSecond, Ratio
 from scopepilot.robot import _kernels
 from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.rcm import LensState, RcmGeometry, wrap_angle
 
 
 class TissueSurface(Protocol):
-    """Anything that tells how far the tissue is along a ray (m; ``inf`` when it misses)."""
+    """A tissue model: distance along a ray (m; ``inf`` when it misses) and shortest signed distance (m)."""
 
     def distance_along(self, origin: np.ndarray, direction: np.ndarray) -> float: ...
 
+    def clearance(self, point: np.ndarray) -> float: ...
 
-class SafetyLimits(BaseModel):
+    def outward_normal(self, point: np.ndarray) -> np.ndarray: ...
+
+
+class SafetyLimits(ConfigModel):
     """Hard limits the safety layer enforces for every controller and backend (SI units).
 
     Parameters
@@ -47,37 +56,40 @@ class SafetyLimits(BaseModel):
     insertion_min, insertion_max : float
         Hard band for the insertion depth ``l`` (m).
     tissue_clearance : float
-        Smallest distance kept between the lens and the tissue along the shaft (m).
+        Smallest distance kept between the lens and the tissue surface, measured as the
+        shortest distance (not only along the shaft) (m); at most 50 mm.
     joint_speed_fraction : float
         Fraction of the robot's joint speed limits that may be used, in (0, 1].
     lens_speed_max : float
-        Cap on the lens speed (m/s), whatever the controller asks.
+        Cap on the lens speed (m/s), whatever the controller asks; at most 1 m/s.
     roll_rate_max : float
-        Cap on the roll rate about the shaft (rad/s).
+        Cap on the roll rate about the shaft (rad/s); at most 2π rad/s.
     rcm_tolerance : float
-        Largest RCM error a planned pose may have (m).
+        Largest RCM error a planned pose may have (m); at most 1 mm and below ``rcm_alarm``.
     rcm_alarm : float
         Largest measured RCM error before the arm is stopped (m): on a real robot the
-        trocar would be torn beyond a few millimetres.
+        trocar would be torn beyond a few millimetres; at most 10 mm.
+
+    Every value must be finite: an infinite cap or alarm would switch that protection off.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    insertion_min: float = Field(0.02, ge=0.0)
-    insertion_max: float = Field(0.18, gt=0.0)
-    tissue_clearance: float = Field(0.005, ge=0.0)
-    joint_speed_fraction: float = Field(1.0, gt=0.0, le=1.0)
-    lens_speed_max: float = Field(0.5, gt=0.0)
-    roll_rate_max: float = Field(math.pi, gt=0.0)
-    rcm_tolerance: float = Field(1e-6, gt=0.0)
-    rcm_alarm: float = Field(0.002, gt=0.0)
+    insertion_min: Meters = Field(0.02, ge=0.0)
+    insertion_max: Meters = Field(0.18, gt=0.0)
+    tissue_clearance: Meters = Field(0.005, ge=0.0, le=0.05)
+    joint_speed_fraction: Ratio = Field(1.0, gt=0.0, le=1.0)
+    lens_speed_max: MetersPerSecond = Field(0.5, gt=0.0, le=1.0)
+    roll_rate_max: RadiansPerSecond = Field(math.pi, gt=0.0, le=2 * math.pi)
+    rcm_tolerance: Meters = Field(1e-6, gt=0.0, le=1e-3)
+    rcm_alarm: Meters = Field(0.002, gt=0.0, le=0.01)
 
     @model_validator(mode="after")
-    def _band_ordered(self) -> "SafetyLimits":
+    def _ordered(self) -> "SafetyLimits":
         if not self.insertion_max > self.insertion_min:
             raise ValueError(
                 f"insertion_max ({self.insertion_max}) must exceed insertion_min ({self.insertion_min})"
             )
+        if not self.rcm_tolerance < self.rcm_alarm:
+            raise ValueError(f"rcm_tolerance ({self.rcm_tolerance}) must be smaller than rcm_alarm ({self.rcm_alarm})")
         return self
 
 
@@ -133,7 +145,7 @@ class SafetyLayer:
 
     # ---------------------------------------------------------------- helpers
     def insertion_bounds(self, direction: np.ndarray) -> tuple[float, float]:
-        """Allowed ``[l_min, l_max]`` (m) along a shaft direction, tissue included."""
+        """Allowed ``[l_min, l_max]`` (m) along a shaft direction: the hard band, and the tissue met along it."""
         upper = self.limits.insertion_max
         if self.tissue is not None:
             upper = min(upper, self.tissue.distance_along(self.geometry.p_rcm, direction)
@@ -141,18 +153,43 @@ class SafetyLayer:
         return self.limits.insertion_min, upper
 
     def _limit_insertion(self, l_now: float, p_target: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Clamp the target's depth into the hard band, never worsening a depth already outside it."""
         d = p_target - self.geometry.p_rcm
         l_new = math.sqrt(float(d @ d))
         if l_new < 1e-9:
             return p_target, False
-        direction = d / l_new
-        lo, hi = self.insertion_bounds(direction)
-        # Never worsen: outside the band, the current depth is the bound on that side.
-        lo, hi = min(lo, l_now), max(hi, l_now)
+        lo = min(self.limits.insertion_min, l_now)
+        hi = max(self.limits.insertion_max, l_now)
         l_ok = min(max(l_new, lo), hi)
         if l_ok == l_new:
             return p_target, False
-        return self.geometry.p_rcm + l_ok * direction, True
+        return self.geometry.p_rcm + l_ok * (d / l_new), True
+
+    def clearance_floor(self, p_now: np.ndarray) -> float:
+        """The least clearance (m) a target may have: the limit, or the current one when already nearer."""
+        if self.tissue is None:
+            return -math.inf
+        return min(self.limits.tissue_clearance, self.tissue.clearance(p_now))
+
+    def _keep_clearance(self, floor: float, p_target: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Push a target nearer the tissue than ``floor`` back out along the surface's normal."""
+        if self.tissue is None:
+            return p_target, False
+        for pushes in range(3):  # a plane needs one push; a curved surface converges in two
+            deficit = floor - self.tissue.clearance(p_target)
+            if deficit <= 0.0:
+                return p_target, pushes > 0
+            p_target = p_target + (deficit + 1e-12) * self.tissue.outward_normal(p_target)
+        return p_target, True
+
+    def safe_target(self, lens_now: LensState, p_target: np.ndarray, floor: float) -> tuple[np.ndarray, bool]:
+        """``p_target`` moved into the insertion band and out of the tissue's clearance; True when moved."""
+        p, banded = self._limit_insertion(lens_now.insertion, p_target)
+        p, pushed = self._keep_clearance(floor, p)
+        if pushed:  # the push changed the depth: back into the band (it moves towards the RCM, away from tissue)
+            p, banded_again = self._limit_insertion(lens_now.insertion, p)
+            banded = banded or banded_again
+        return p, banded or pushed
 
     def _solve(self, q_now: np.ndarray, p: np.ndarray, psi: float) -> np.ndarray | None:
         try:
@@ -200,18 +237,24 @@ class SafetyLayer:
         if abs(dpsi) > self.limits.roll_rate_max * dt:
             dpsi = math.copysign(self.limits.roll_rate_max * dt, dpsi)
             speed_limited = True
-        p_full, insertion_limited = self._limit_insertion(lens_now.insertion, p_now + step)
+        floor = self.clearance_floor(p_now)
+        p_full, insertion_limited = self.safe_target(lens_now, p_now + step, floor)
         step = p_full - p_now
+
+        def solve(fraction: float) -> np.ndarray | None:
+            # a shortened step is made safe again: on a curved tissue the chord may dip into the clearance
+            p, _ = self.safe_target(lens_now, p_now + fraction * step, floor)
+            return self._solve(q_now, p, lens_now.psi + fraction * dpsi)
 
         fraction = 1.0
         unreachable = False
-        q = self._solve(q_now, p_now + step, lens_now.psi + dpsi)
+        q = solve(1.0)
         halvings = 0
         while q is None and halvings < self.MAX_HALVINGS:
             unreachable = True
             fraction *= 0.5
             halvings += 1
-            q = self._solve(q_now, p_now + fraction * step, lens_now.psi + fraction * dpsi)
+            q = solve(fraction)
         if q is None:
             return self._hold(q_now, "lens target out of reach or joint limits", unreachable=True,
                               insertion_limited=insertion_limited)
@@ -221,7 +264,7 @@ class SafetyLayer:
                 break
             speed_limited = True
             fraction *= 0.98 / ratio
-            q = self._solve(q_now, p_now + fraction * step, lens_now.psi + fraction * dpsi)
+            q = solve(fraction)
             if q is None:
                 return self._hold(q_now, "lens target out of reach or joint limits", unreachable=True,
                                   speed_limited=True, insertion_limited=insertion_limited)
@@ -239,10 +282,15 @@ class SafetyLayer:
             return self._hold(q_now, "joint speed limit: step could not be scaled to fit", speed_limited=True)
         if not self.robot.within_limits(q):
             return self._hold(q_now, "joint position limit")
-        err = self.geometry.rcm_error(self.robot.fkine(q))
+        T = self.robot.fkine(q)
+        err = self.geometry.rcm_error(T)
         allowed = max(self.limits.rcm_tolerance, lens_now.rcm_error) if correcting else self.limits.rcm_tolerance
         if err > allowed:
             return self._hold(q_now, f"planned pose violates the RCM by {err:.2e} m")
+        if self.tissue is not None:
+            clearance = self.tissue.clearance(T[:3, 3] + self.geometry.L * T[:3, 2])
+            if clearance < floor - 1e-9:
+                return self._hold(q_now, f"planned lens {clearance * 1e3:.2f} mm from the tissue", insertion_limited=True)
         cause = None
         if correcting:
             cause = f"correcting a measured RCM error of {lens_now.rcm_error * 1e3:.3f} mm"

@@ -30,7 +30,7 @@ class UR3(DHRobot):
     >>> arm = UR3()
     >>> T = arm.fkine(np.zeros(6))
     >>> np.round(T[:3, 3], 5).tolist()
-    [-0.4569, -0.1943, 0.06655]
+    [-0.4569, -0.19425, 0.06655]
     """
 
     def __init__(self) -> None:

@@ -1,13 +1,15 @@
 """The closed loop: instruments move, the camera sees them, the controller commands the lens,
 the safety layer plans joint motion, the simulated arm executes it (DESIGN.md §10).
 
-One control period, from image to joint command::
+One control period of :meth:`ClosedLoopSimulator.run`, from image to joint command::
 
-    q, lens   = arm.measure()                         # joints → lens pose (FK + RCM map⁻¹)
-    cam_p     = lens.cam_T_base · tips(t)              # instruments in the camera frame
-    uv        = camera.project(cam_p)                  # what the scope sees
-    command   = controller(obs, scope, memory)         # space-vector law + depth band
-    plan      = arm.execute(q, lens, command)          # safety layer → joint velocity → backend
+    q, lens = self.arm.measure()                              # joints → flange (FK) → lens state, RCM error
+    R       = lens.base_T_cam[:3, :3]
+    cam_p   = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R    # instruments in the camera frame
+    uv      = cam.project(cam_p)                              # what the scope sees (NaN behind the lens)
+    cmd     = law(obs, scope, memory, cam, params)            # pure controller → lens velocity + roll
+    plan    = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
+                                                              # safety layer → joint velocity → backend
 """
 
 from __future__ import annotations
@@ -171,7 +173,9 @@ class ClosedLoopSimulator:
         """Simulate; ``progress(done, total)`` is called about a hundred times.
 
         A failure half-way still returns the time series up to the failing step, with
-        ``error`` set, so that nothing computed is lost.
+        ``error`` set, so that nothing computed is lost. So does an interrupt (Ctrl-C, or
+        SIGTERM inside :func:`scopepilot.outputs.sigterm_as_interrupt`): the steps done, with
+        ``metrics["status"] == "interrupted"`` and ``error`` saying when.
         """
         sc = self.scenario
         dt = sc.dt
@@ -190,6 +194,7 @@ class ClosedLoopSimulator:
         causes: list[str | None] = [None] * n
         memory = ControllerMemory()
         error = None
+        interrupted = False
         done = 0
         every = max(1, n // 100)
         wall0 = time.perf_counter()
@@ -215,11 +220,17 @@ class ClosedLoopSimulator:
                 done = k + 1
                 if progress is not None and (done % every == 0 or done == n):
                     progress(done, n)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM under sigterm_as_interrupt: keep the steps done
+            interrupted = True
+            error = f"interrupted ({exc or 'Ctrl-C'}) at t = {done * dt:.3f} s"
         except Exception as exc:  # keep what was computed; the caller writes it and reports
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
         wall = time.perf_counter() - wall0
 
-        return self._result(ts, causes, done, wall, error)
+        result = self._result(ts, causes, done, wall, error)
+        if interrupted:  # _result tells ok from failed only; a run stopped by the user is neither
+            result.metrics["status"] = "interrupted"
+        return result
 
     def _result(self, ts: dict[str, np.ndarray], causes: list, done: int, wall: float, error: str | None,
                 extra_metrics: dict | None = None) -> SimulationResult:
@@ -231,13 +242,21 @@ class ClosedLoopSimulator:
         if done < len(ts["t"]):
             ts = {key: val[:done] for key, val in ts.items()}
         ts["track_d"] = np.hypot(ts["track_uv"][:, 0] - cam.u0, ts["track_uv"][:, 1] - cam.v0)
+        # shortest lens-to-tissue distance: a function of the lens position alone, so computed once here
+        ts["tissue_clearance"] = np.asarray(self.tissue.clearance(ts["p_cam"].reshape(-1, 3)), dtype=float).reshape(-1)
         warnings = _warning_intervals(ts["t"], ts["unreachable"], causes[:done], dt)
         definition = sc.controller_params("aehr").definition
         metrics = compute_metrics(ts, camera=cam, robot=self.robot, geometry=self.geometry,
                                   r_px=params.tracking.profile.r_px, R_px=params.tracking.profile.R_px, dt=dt,
                                   insertion_band=(sc.safety.insertion_min, sc.safety.insertion_max),
+                                  tissue_clearance=sc.safety.tissue_clearance,
                                   d_foc=definition.d_foc, eta_0=definition.eta_0)
         metrics.update({"scenario": sc.name, "robot": self.robot.name, "controller": params.kind})
+        if metrics["clearance_violations"]:  # the safety layer should make this impossible: say so loudly
+            warnings.append(f"lens nearer the tissue than safety.tissue_clearance in {metrics['clearance_violations']} "
+                            f"steps (closest {metrics['tissue_clearance_min_m'] * 1e3:.2f} mm)")
+        if metrics["insertion_violations"]:
+            warnings.append(f"insertion outside the hard band in {metrics['insertion_violations']} steps")
         metrics.update(extra_metrics or {})
         metrics.update({
             "wall_time_s": wall,

@@ -23,7 +23,7 @@ def lens_angular_speed(cam_R: np.ndarray, dt: float) -> np.ndarray:
 
 def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHRobot, geometry: RcmGeometry,
                     r_px: float, R_px: float, dt: float, insertion_band: tuple[float, float] = (0.0, np.inf),
-                    d_foc: float = 0.08, eta_0: float = 0.15) -> dict:
+                    d_foc: float = 0.08, eta_0: float = 0.15, tissue_clearance: float = 0.0) -> dict:
     """Metrics of one run.
 
     Keys
@@ -50,6 +50,11 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
         Largest |β| = |ψ − ψ_ref|, the roll of the image from its reference.
     insertion_violations
         Steps with the insertion depth outside the alert bounds (the safety layer's hard band).
+    tissue_clearance_min_m
+        Smallest shortest distance from the lens to the tissue surface over the run (m);
+        negative when the lens entered the tissue.
+    clearance_violations
+        Steps whose lens is nearer the tissue than ``tissue_clearance`` (m), the safety limit.
     definition_band_fraction
         Fraction of steps whose object distance is in focus, ``|d_obj − d_foc| ≤ η_0·d_foc``.
     """
@@ -73,6 +78,7 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
     d_obj = ts["d_obj"]
     with np.errstate(invalid="ignore"):
         in_focus = np.abs(d_obj - d_foc) <= eta_0 * d_foc
+    clearance = ts["tissue_clearance"]
     return {
         "duration_s": steps * dt,
         "steps": steps,
@@ -92,6 +98,8 @@ def compute_metrics(ts: dict[str, np.ndarray], camera: PinholeCamera, robot: DHR
         "image_shake": float(omega.mean()) if omega.size else 0.0,
         "roll_error_max_rad": float(np.max(np.abs(ts["roll_error"]))) if steps else float("nan"),
         "insertion_violations": int(np.sum((l < lo - 1e-12) | (l > hi + 1e-12))),
+        "tissue_clearance_min_m": float(np.min(clearance)) if steps else float("nan"),
+        "clearance_violations": int(np.sum(clearance < tissue_clearance - 1e-9)),
         "definition_band_fraction": float(np.mean(in_focus)) if steps else float("nan"),
         "r_px": r_px,
         "R_px": R_px,

@@ -13,48 +13,23 @@ names the file, the field and what is wrong.
 from __future__ import annotations
 
 import math
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from scopepilot.camera.pinhole import PinholeCamera
+from scopepilot.config import ConfigModel, Degrees, Meters, Point3, Ratio, Seconds, scale_lengths
 from scopepilot.control.registry import CONTROLLERS, ControllerParams
 from scopepilot.control.space_vector_controller import SpaceVectorControllerParams
 from scopepilot.robot.rcm import RcmGeometry, b4_axes
 from scopepilot.robot.safety import SafetyLimits
 from scopepilot.sim.tissue import Tissue
 from scopepilot.sim.trajectory import Trajectory
-
-#: Dotted paths of every length (or linear speed) in a scenario file; ``*`` is any list index.
-LENGTH_PATHS: tuple[str, ...] = (
-    "rcm",
-    "initial_flange_pose.translation",
-    "laparoscope.length",
-    "tissue.point",
-    "tissue.centre",
-    "tissue.radius",
-    "instruments.*.trajectory.x.offset",
-    "instruments.*.trajectory.y.offset",
-    "instruments.*.trajectory.z.offset",
-    "instruments.*.trajectory.x.terms.*.amplitude",
-    "instruments.*.trajectory.y.terms.*.amplitude",
-    "instruments.*.trajectory.z.terms.*.amplitude",
-    "instruments.*.trajectory.points.*.xyz",
-    *(f"{root}.{leaf}" for root in ("controller", "alternatives.space-vector", "alternatives.aehr", "alternatives.ibvs")
-      for leaf in ("tracking.profile.v_max", "depth.L1", "depth.F1", "depth.v_max", "depth.zoom.speed",
-                   "depth.zoom.min_clearance", "depth.zoom.taper", "definition.d_foc", "definition.v_max",
-                   "safe_band.d_safe_min", "safe_band.d_safe_max", "safe_band.v_max", "depth_estimate", "v_max")),
-    "safety.insertion_min",
-    "safety.insertion_max",
-    "safety.tissue_clearance",
-    "safety.lens_speed_max",
-    "safety.rcm_tolerance",
-    "safety.rcm_alarm",
-)
 
 BUILTIN_SCENARIOS = ("F2", "IV-A", "IV-B", "IV-C", "IV-D", "IV-E")
 
@@ -63,35 +38,29 @@ class ScenarioError(ValueError):
     """A scenario file is malformed or physically impossible; the message says where and why."""
 
 
-class CameraConfig(BaseModel):
+class CameraConfig(ConfigModel):
     """Camera intrinsics: size and horizontal field of view (square pixels, centred)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     width: int = Field(640, gt=0)
     height: int = Field(480, gt=0)
-    hfov_deg: float = Field(70.0, gt=0.0, lt=180.0)
+    hfov_deg: Degrees = Field(70.0, gt=0.0, lt=180.0)
 
     def pinhole(self) -> PinholeCamera:
         return PinholeCamera.from_hfov(self.width, self.height, math.radians(self.hfov_deg))
 
 
-class LaparoscopeConfig(BaseModel):
+class LaparoscopeConfig(ConfigModel):
     """The scope: flange-to-lens length ``L`` (**[R]** 0.2 m; the seed gives none) and viewing angle."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    length: float = Field(0.2, gt=0.0)
-    scope_angle_deg: float = Field(0.0, ge=0.0, lt=90.0)
+    length: Meters = Field(0.2, gt=0.0)
+    scope_angle_deg: Degrees = Field(0.0, ge=0.0, lt=90.0)
 
 
-class FlangePose(BaseModel):
+class FlangePose(ConfigModel):
     """Initial ``T_EEF^0``: rotation (3×3, rows as printed) and translation."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    rotation: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
-    translation: tuple[float, float, float]
+    rotation: tuple[tuple[Ratio, Ratio, Ratio], tuple[Ratio, Ratio, Ratio], tuple[Ratio, Ratio, Ratio]]
+    translation: Point3
 
     @field_validator("rotation")
     @classmethod
@@ -108,31 +77,48 @@ class FlangePose(BaseModel):
         return T
 
 
-class InstrumentConfig(BaseModel):
-    """One instrument: its tip trajectory (base frame) and class priority for the γ weights."""
+#: instrument names that would collide with the time series' own columns (``lens_x_m``, ``track_u_px``)
+RESERVED_INSTRUMENT_NAMES = ("lens", "track")
+_INSTRUMENT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+
+class InstrumentConfig(ConfigModel):
+    """One instrument: its tip trajectory (base frame) and class priority for the γ weights.
+
+    ``name`` prefixes the instrument's columns in ``timeseries.csv``: a letter, then letters,
+    digits, ``_`` or ``-`` (no commas, spaces or newlines, which would break the header), and
+    not ``lens`` or ``track``, whose columns are the lens' and the tracking point's.
+    """
 
     name: str
     trajectory: Trajectory
-    priority: float = Field(1.0, ge=0.0)
+    priority: Ratio = Field(1.0, ge=0.0)
+
+    @field_validator("name")
+    @classmethod
+    def _column_safe(cls, name: str) -> str:
+        if not _INSTRUMENT_NAME.fullmatch(name):
+            raise ValueError(f"{name!r}: use a letter then letters, digits, '_' or '-' (at most 64): the name "
+                             "prefixes the instrument's columns in timeseries.csv")
+        if name.lower() in RESERVED_INSTRUMENT_NAMES:
+            raise ValueError(f"{name!r} is reserved (the {name.lower()}_* columns of timeseries.csv are the "
+                             f"{'lens' if name.lower() == 'lens' else 'tracking point'}'s); choose another name")
+        return name
 
 
-class Scenario(BaseModel):
+class Scenario(ConfigModel):
     """A closed-loop scenario, in SI units (see the module docstring for the file format)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: str
     description: str = ""
     source: str = ""
     units: Literal["m"] = "m"
     robot: str = "ur3"
-    rcm: tuple[float, float, float]
+    rcm: Point3
     initial_flange_pose: FlangePose
-    initial_joints_deg: tuple[float, float, float, float, float, float] | None = None
+    initial_joints_deg: tuple[Degrees, Degrees, Degrees, Degrees, Degrees, Degrees] | None = None
     laparoscope: LaparoscopeConfig = Field(default_factory=LaparoscopeConfig)
-    roll_reference_deg: float = 0.0
+    roll_reference_deg: Degrees = 0.0
     camera: CameraConfig = Field(default_factory=CameraConfig)
     tissue: Tissue
     controller: ControllerParams = Field(default_factory=SpaceVectorControllerParams)
@@ -140,8 +126,8 @@ class Scenario(BaseModel):
     #: and the tracking profile r, R, V_max, K is inherited from ``controller``)
     alternatives: dict[Literal["space-vector", "aehr", "ibvs"], dict[str, Any]] = Field(default_factory=dict)
     safety: SafetyLimits = Field(default_factory=SafetyLimits)
-    duration: float = Field(gt=0.0, le=3600.0, description="simulated time (s)")
-    dt: float = Field(0.002, gt=0.0, le=0.1, description="control step (s); 2 ms is a UR e-series cycle")
+    duration: Seconds = Field(gt=0.0, le=3600.0, description="simulated time (s)")
+    dt: Seconds = Field(0.002, gt=0.0, le=0.1, description="control step (s); 2 ms is a UR e-series cycle")
     instruments: list[InstrumentConfig] = Field(min_length=1)
 
     @model_validator(mode="after")
@@ -170,17 +156,42 @@ class Scenario(BaseModel):
                 f"laparoscope.length ({L * 1e3:.0f} mm)"
             )
         l0 = L - along
-        tissue_r = self.tissue.distance_along(rcm, z)
-        if l0 >= tissue_r:
+        lo, hi = self.safety.insertion_min, self.safety.insertion_max
+        if not lo <= l0 <= hi:
             raise ValueError(
-                f"tissue: the initial lens ({l0 * 1e3:.0f} mm below the RCM) is inside the tissue "
-                f"({tissue_r * 1e3:.0f} mm along the shaft)"
+                f"initial_flange_pose: the initial insertion ({l0 * 1e3:.1f} mm) lies outside the hard band "
+                f"safety.insertion_min..insertion_max ({lo * 1e3:.0f}..{hi * 1e3:.0f} mm); move the flange or "
+                "widen the band"
             )
+        self._tissue_protects(rcm, rcm + l0 * z)
+        names = [inst.name for inst in self.instruments]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"instruments: the name {twice[0]!r} is used twice; each instrument needs its own "
+                             "name (it prefixes its columns in timeseries.csv)")
         for kind in self.alternatives:
             self.controller_params(kind)  # every alternative must be valid too
         if self.duration / self.dt > 5_000_000:
             raise ValueError("duration/dt: more than 5 million steps; shorten the run or enlarge dt")
         return self
+
+    def _tissue_protects(self, rcm: np.ndarray, lens0: np.ndarray) -> None:
+        """The trocar lies in the cavity and the initial lens keeps its clearance, else refuse."""
+        at_rcm = self.tissue.clearance(rcm)
+        if at_rcm <= 0:
+            fix = ("the normal must point from the tissue towards the trocar (flip its sign)"
+                   if self.tissue.kind == "plane" else "the sphere must lie below the trocar, not around it")
+            raise ValueError(
+                f"tissue: the trocar (rcm) lies {-at_rcm * 1e3:.1f} mm inside the tissue, so the tissue would "
+                f"never be met and its protection would be off; {fix}"
+            )
+        c0, need = self.tissue.clearance(lens0), self.safety.tissue_clearance
+        if c0 < need:
+            raise ValueError(
+                f"tissue: the initial lens is {c0 * 1e3:.1f} mm from the tissue, closer than "
+                f"safety.tissue_clearance ({need * 1e3:.1f} mm); start with the lens farther from the tissue or "
+                "lower the clearance"
+            )
 
     # ---------------------------------------------------------------- derived objects
     def controller_params(self, kind: str | None = None):
@@ -218,49 +229,56 @@ class Scenario(BaseModel):
         xb, yb = b4_axes(T[:3, 2])
         return math.atan2(float(T[:3, 0] @ yb), float(T[:3, 0] @ xb))
 
-    def times(self) -> np.ndarray:
-        n = int(round(self.duration / self.dt))
-        return np.arange(n + 1) * self.dt
 
 
 # -------------------------------------------------------------------- loading
-def _scale(node: Any, parts: list[str], factor: float) -> None:
-    """Multiply the value at a dotted path (``*`` for every list item) by ``factor`` in place."""
-    if not parts or node is None:
-        return
-    key, rest = parts[0], parts[1:]
-    if key == "*":
-        if isinstance(node, list) and rest:
-            for item in node:
-                _scale(item, rest, factor)
-        return
-    if key == "xyz":  # waypoint rows (t, x, y, z): scale x, y, z only
-        if isinstance(node, (list, tuple)) and len(node) == 4:
-            node[1:4] = [v * factor if isinstance(v, (int, float)) else v for v in node[1:4]]
-        return
-    if not isinstance(node, dict) or key not in node:
-        return
-    if rest:
-        _scale(node[key], rest, factor)
-        return
-    value = node[key]
-    if isinstance(value, bool) or value is None:
-        return
-    if isinstance(value, (int, float)):
-        node[key] = value * factor
-    elif isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
-        node[key] = [v * factor for v in value]
+def _alternative_model(field: str, key: str):
+    return CONTROLLERS[key][0] if field == "alternatives" and key in CONTROLLERS else None
 
 
 def _to_si(raw: dict) -> dict:
+    """The file's mapping in SI units: with ``units: mm`` every field typed as a length or linear speed × 1e-3."""
     units = raw.get("units", "m")
     if units not in ("m", "mm"):
         raise ScenarioError(f"units: must be 'm' or 'mm', got {units!r}")
     if units == "mm":
-        for path in LENGTH_PATHS:
-            _scale(raw, path.split("."), 1e-3)
+        raw = scale_lengths(Scenario, raw, 1e-3, _alternative_model)
     raw["units"] = "m"
     return raw
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last silently)."""
+
+
+def _construct_unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
+    seen: dict = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"the key {key!r} is given twice (lines {seen[key] + 1} and {key_node.start_mark.line + 1}); "
+                "keep one", key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
+
+
+def read_yaml(path: Path, what: str = "scenario") -> Any:
+    """Parse a UTF-8 YAML file; binary or non-UTF-8 text, bad syntax and duplicate keys raise :class:`ScenarioError`."""
+    data = path.read_bytes()
+    if b"\x00" in data[:4096] or data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise ScenarioError(f"{path}: not a text file (binary or UTF-16); save the {what} as UTF-8 YAML")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {err.start}); save the {what} as UTF-8 YAML") from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as err:
+        raise ScenarioError(f"{path}: not valid YAML: {' '.join(str(err).split())}") from None
 
 
 #: fields that are discriminated unions: pydantic puts the chosen tag in the error path; users never wrote it
@@ -284,9 +302,7 @@ def scenario_from_dict(raw: dict, where: str = "scenario") -> Scenario:
     """Validate a scenario given as a dict in the file format (units converted here)."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: a scenario is a YAML mapping of fields, got {type(raw).__name__}")
-    import copy
-
-    raw = _to_si(copy.deepcopy(raw))
+    raw = _to_si(dict(raw))
     try:
         return Scenario.model_validate(raw)
     except ValidationError as err:
@@ -298,11 +314,7 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ScenarioError(f"{path}: not valid YAML: {err}") from None
-    return scenario_from_dict(raw, where=str(path))
+    return scenario_from_dict(read_yaml(path), where=str(path))
 
 
 def builtin_scenario_path(name: str) -> Path:

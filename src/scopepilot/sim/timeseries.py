@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from scopepilot.outputs import atomic_path
+
 
 def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.ndarray]:
     """Flatten the simulator's arrays into named 1-D columns (SI units and pixels)."""
@@ -21,6 +23,8 @@ def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.nda
     cols["roll_error_rad"] = ts["roll_error"]
     cols["insertion_m"] = ts["insertion"]
     cols["tissue_distance_m"] = ts["tissue_distance"]
+    if "tissue_clearance" in ts:  # shortest lens-to-tissue distance (the safety layer's measure)
+        cols["tissue_clearance_m"] = ts["tissue_clearance"]
     cols["rcm_error_m"] = ts["rcm_error"]
     for i, name in enumerate(tip_names):
         cols[f"{name}_u_px"] = ts["tip_uv"][:, i, 0]
@@ -50,10 +54,14 @@ def columns(ts: dict[str, np.ndarray], tip_names: list[str]) -> dict[str, np.nda
 
 
 def write_csv(path: Path, cols: dict[str, np.ndarray]) -> None:
-    """Write named columns as CSV (``%.9g``; NaN written as ``nan``)."""
+    """Write named columns as CSV (``%.9g``; NaN written as ``nan``), whole or not at all.
+
+    The table goes to a temporary file beside ``path`` that is renamed onto it once complete:
+    a failure half-way (disk full) leaves no file cut mid-row, and the error propagates.
+    """
     names = list(cols)
     data = np.column_stack([np.asarray(cols[n], dtype=float) for n in names]) if names else np.zeros((0, 0))
-    with open(path, "w", newline="") as fh:
+    with atomic_path(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
         fh.write(",".join(names) + "\n")
         np.savetxt(fh, data, delimiter=",", fmt="%.9g")
 

@@ -1,8 +1,18 @@
-"""Tissue surfaces of a scenario: how far the tissue is along the shaft (DESIGN.md §6).
+"""Tissue surfaces of a scenario: how far the tissue is along the shaft, and from the lens (DESIGN.md §6).
 
 The seeds give no tissue model; each shipped scenario states one. Both kinds answer
-``distance_along(origin, direction)``, the ``r(θ, φ)`` of Theorem 2 when the origin is
-the RCM and the direction is the shaft axis.
+
+- ``distance_along(origin, direction)``: the ``r(θ, φ)`` of Theorem 2 when the origin is
+  the RCM and the direction is the shaft axis (what the depth band plans with);
+- ``clearance(point)``: the *shortest* signed distance from a point to the surface,
+  positive on the cavity side, negative inside the tissue. The safety layer keeps the
+  lens at least ``safety.tissue_clearance`` away by this measure, for every motion: a
+  sideways swing towards a tilted surface shortens it without changing the insertion,
+  which a distance along the shaft alone would not see.
+
+The trocar must lie in the cavity (positive clearance): a plane whose normal points out of
+the cavity, or a sphere around the trocar, would make every ray miss the tissue and switch
+its protection off; the scenario refuses them.
 """
 
 from __future__ import annotations
@@ -11,17 +21,17 @@ import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
+
+from scopepilot.config import ConfigModel, Meters, Point3, Ratio
 
 
-class TissuePlane(BaseModel):
-    """A flat tissue surface through ``point`` with ``normal`` pointing into the cavity (m)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class TissuePlane(ConfigModel):
+    """A flat tissue surface through ``point`` (m) with ``normal`` pointing into the cavity, towards the trocar."""
 
     kind: Literal["plane"] = "plane"
-    point: tuple[float, float, float]
-    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    point: Point3
+    normal: tuple[Ratio, Ratio, Ratio] = (0.0, 0.0, 1.0)
 
     @field_validator("normal")
     @classmethod
@@ -42,15 +52,22 @@ class TissuePlane(BaseModel):
         t = ((px - ox) * nx + (py - oy) * ny + (pz - oz) * nz) / denom
         return t if t > 0 else math.inf
 
+    def clearance(self, point: np.ndarray):
+        """Signed shortest distance (m) from ``point`` (3,) or points (n, 3) to the plane, positive in the cavity."""
+        d = (np.asarray(point, dtype=float) - np.asarray(self.point)) @ np.asarray(self.normal)
+        return float(d) if np.ndim(d) == 0 else d
 
-class TissueSphere(BaseModel):
+    def outward_normal(self, point: np.ndarray) -> np.ndarray:
+        """Unit direction (3,) in which :meth:`clearance` grows fastest at ``point``."""
+        return np.asarray(self.normal, dtype=float)
+
+
+class TissueSphere(ConfigModel):
     """A convex organ: the outside of a sphere of ``radius`` about ``centre`` (m)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
     kind: Literal["sphere"] = "sphere"
-    centre: tuple[float, float, float]
-    radius: float = Field(gt=0.0)
+    centre: Point3
+    radius: Meters = Field(gt=0.0)
 
     def distance_along(self, origin: np.ndarray, direction: np.ndarray) -> float:
         o = np.asarray(origin, dtype=float) - np.asarray(self.centre)
@@ -62,6 +79,17 @@ class TissueSphere(BaseModel):
             return math.inf
         t = -b - math.sqrt(disc)
         return t if t > 0 else math.inf
+
+    def clearance(self, point: np.ndarray):
+        """Signed shortest distance (m) from ``point`` (3,) or points (n, 3) to the surface, positive outside."""
+        d = np.linalg.norm(np.asarray(point, dtype=float) - np.asarray(self.centre), axis=-1) - self.radius
+        return float(d) if np.ndim(d) == 0 else d
+
+    def outward_normal(self, point: np.ndarray) -> np.ndarray:
+        """Unit direction (3,) in which :meth:`clearance` grows fastest at ``point`` (radially outwards)."""
+        v = np.asarray(point, dtype=float) - np.asarray(self.centre)
+        n = float(np.linalg.norm(v))
+        return v / n if n > 0 else np.array([0.0, 0.0, 1.0])
 
 
 Tissue = Annotated[Union[TissuePlane, TissueSphere], Field(discriminator="kind")]

@@ -15,17 +15,17 @@ import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
+
+from scopepilot.config import ConfigModel, Meters, Radians, RadiansPerSecond, Seconds
 
 
-class SinusoidTerm(BaseModel):
+class SinusoidTerm(ConfigModel):
     """``A·sin(ω t + φ)`` or ``A·cos(ω t + φ)``."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    amplitude: float
-    omega: float = Field(description="angular frequency (rad/s)")
-    phase: float = 0.0
+    amplitude: Meters
+    omega: RadiansPerSecond = Field(description="angular frequency (rad/s)")
+    phase: Radians = 0.0
     function: Literal["sin", "cos"] = "sin"
 
     @model_validator(mode="before")
@@ -36,23 +36,22 @@ class SinusoidTerm(BaseModel):
             data = dict(data)
             if "omega" in data:
                 raise ValueError("give either omega (rad/s) or omega_pi (multiples of π rad/s), not both")
-            data["omega"] = math.pi * float(data.pop("omega_pi"))
+            value = data.pop("omega_pi")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"omega_pi must be a finite number (multiples of π rad/s), got {value!r}")
+            data["omega"] = math.pi * float(value)
         return data
 
 
-class AxisMotion(BaseModel):
+class AxisMotion(ConfigModel):
     """One axis: offset plus sinusoid terms."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    offset: float
+    offset: Meters
     terms: list[SinusoidTerm] = Field(default_factory=list)
 
 
-class SinusoidTrajectory(BaseModel):
+class SinusoidTrajectory(ConfigModel):
     """Offset + sum of sinusoids per axis."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["sinusoids"] = "sinusoids"
     x: AxisMotion
@@ -76,13 +75,11 @@ class SinusoidTrajectory(BaseModel):
         return math.sqrt(sum(sum(abs(tm.amplitude * tm.omega) for tm in a.terms) ** 2 for a in (self.x, self.y, self.z)))
 
 
-class WaypointTrajectory(BaseModel):
+class WaypointTrajectory(ConfigModel):
     """Sampled ``(t, x, y, z)`` rows, interpolated in time."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
     kind: Literal["waypoints"] = "waypoints"
-    points: list[tuple[float, float, float, float]]
+    points: list[tuple[Seconds, Meters, Meters, Meters]]
     interpolation: Literal["linear", "cubic"] = "linear"
 
     @field_validator("points")

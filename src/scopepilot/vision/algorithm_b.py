@@ -59,7 +59,7 @@ class AlgorithmBConfig(BaseModel):
         ``max − min`` (:func:`gray_image`; see the module docstring).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     k_size: int = Field(3, ge=1, le=31)
     tr_min: int = Field(125, ge=0, le=255)

@@ -31,7 +31,7 @@ class FusionConfig(BaseModel):
         Whether fallback tips (ROI centre, Algorithm B found nothing) take part.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     class_weights: dict[str, float] = Field(default_factory=dict)
     default_weight: float = Field(1.0, ge=0.0)

@@ -16,7 +16,7 @@ from scopepilot.vision.tip_tracks import TrackedTips
 class PerceptionConfig(BaseModel):
     """Everything the perception pipeline can be tuned with (one yaml section)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
     algorithm_b: AlgorithmBConfig = Field(default_factory=AlgorithmBConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)

@@ -7,7 +7,7 @@ import pytest
 
 from scopepilot.robot import RcmGeometry, SafeArm, SafetyLimits, SimulatedRobot, get_robot
 from scopepilot.robot.safe_arm import RcmViolation
-from scopepilot.sim.tissue import TissuePlane
+from scopepilot.sim.tissue import TissuePlane, TissueSphere
 
 GEOM = RcmGeometry(p_rcm=np.array([0.25, -0.25, -0.061]), L=0.2)
 F5 = np.array([[0, -1, 0, 0.25], [-1, 0, 0, -0.25], [0, 0, -1, 0.05], [0, 0, 0, 1.0]])
@@ -47,7 +47,7 @@ def test_lens_keeps_its_clearance_from_the_tissue():
 
 
 def test_joint_speed_limit_scales_the_whole_lens_step_and_keeps_its_direction():
-    limits = SafetyLimits(joint_speed_fraction=0.05, lens_speed_max=5.0)
+    limits = SafetyLimits(joint_speed_fraction=0.05, lens_speed_max=1.0)
     safe, backend = make_arm(limits)
     q0, lens0 = safe.measure()
     v = np.array([0.3, -0.2, 0.1])
@@ -70,12 +70,15 @@ def test_non_finite_command_is_refused():
 def test_unreachable_target_is_flagged_and_never_reported_as_reached():
     safe, _ = make_arm()
     q, lens = safe.measure()
-    far = lens.p_cam + np.array([0.0, 0.0, 0.0])
-    plan = safe.safety.plan(q, lens, GEOM.p_rcm + 0.15 * np.array([1.0, 0.0, 0.0]), lens.psi, DT)
-    # a lens target sideways of the trocar needs the shaft horizontal: the arm cannot get there in one step
-    assert plan.fraction < 1 or plan.speed_limited
-    reached = GEOM.lens_state(safe.backend.model.fkine(plan.q_target)).p_cam
-    assert np.linalg.norm(reached - far) < np.linalg.norm(GEOM.p_rcm + 0.15 * np.array([1.0, 0, 0]) - far)
+    # a lens 150 mm sideways of the trocar at its height needs the shaft horizontal: out of the UR3's reach
+    # in one (long) period, so the step is halved, flagged, and the arm goes part of the way
+    target = GEOM.p_rcm + np.array([0.0, 0.15, 0.0])
+    plan = safe.safety.plan(q, lens, target, lens.psi, 1.0)
+    assert plan.unreachable and 0 < plan.fraction < 1 and "out of reach" in plan.cause
+    reached = GEOM.lens_state(safe.backend.model.fkine(plan.q_target))
+    assert np.linalg.norm(reached.p_cam - target) < np.linalg.norm(lens.p_cam - target) - 0.01
+    assert np.linalg.norm(reached.p_cam - target) > 0.01  # not reported as reached: it is not there
+    assert reached.rcm_error < 1e-9
 
 
 def test_mycobot_joint_limits_hold_in_every_step():
@@ -110,3 +113,48 @@ def test_insertion_band_must_fit_the_scope():
         make_arm(SafetyLimits(insertion_max=0.25))
     with pytest.raises(ValueError, match="insertion_max"):
         SafetyLimits(insertion_min=0.1, insertion_max=0.05)
+
+
+# ------------------------------------------------------------------ tissue clearance in every direction
+#: the tilted plane of the issue-20 report (IV-C's geometry), 5 mm clearance
+TILTED = TissuePlane(point=(0.3014, -0.25, -0.1223), normal=(-0.6428, 0.0, 0.7660))
+
+
+def _clearances(safe, tissue, velocity, steps=1500):
+    out = []
+    for _ in range(steps):
+        safe.step(velocity, DT)
+        out.append(tissue.clearance(safe.measure()[1].p_cam))
+    return np.array(out)
+
+
+def test_a_sideways_swing_towards_a_tilted_tissue_keeps_the_clearance():
+    safe, _ = make_arm(SafetyLimits(tissue_clearance=0.005), tissue=TILTED)
+    p0 = safe.measure()[1].p_cam
+    c = _clearances(safe, TILTED, np.array([0.1, 0.0, 0.0]))  # +x: towards the slope, insertion unchanged
+    assert c.min() >= 0.005 - 1e-9
+    assert c[-1] == pytest.approx(0.005, abs=1e-6)  # it reached the clearance and stayed there
+    # and it slid along the surface instead of freezing (the lateral part of the motion is kept)
+    assert np.linalg.norm(safe.measure()[1].p_cam - p0) > 0.02
+
+
+def test_the_clearance_holds_against_a_curved_organ():
+    organ = TissueSphere(centre=(0.25, -0.25, -0.23), radius=0.05)  # top 30 mm under the lens
+    safe, _ = make_arm(SafetyLimits(tissue_clearance=0.008), tissue=organ)
+    rng = np.random.default_rng(3)
+    worst = np.inf
+    for _ in range(6):
+        v = rng.normal(0, 0.1, 3) + np.array([0.0, 0.0, -0.1])  # mostly down, into the organ
+        worst = min(worst, _clearances(safe, organ, v, steps=300).min())
+    assert worst >= 0.008 - 1e-9
+
+
+def test_a_lens_already_too_close_may_only_move_away():
+    safe, _ = make_arm(SafetyLimits(tissue_clearance=0.005), tissue=TILTED)
+    safe.safety.limits = safe.safety.limits.model_copy(update={"tissue_clearance": 0.04})  # now 'too close'
+    c0 = TILTED.clearance(safe.measure()[1].p_cam)
+    assert c0 < 0.04
+    c = _clearances(safe, TILTED, np.array([0.1, 0.0, -0.05]), steps=200)  # towards the tissue
+    assert c.min() >= c0 - 1e-9
+    away = _clearances(safe, TILTED, 0.1 * np.array(TILTED.normal), steps=50)  # along the normal
+    assert away[-1] > c0 + 0.002

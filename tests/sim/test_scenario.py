@@ -107,7 +107,7 @@ def test_the_detector_held_out_scene_is_far_from_every_training_scene():
     # (the model card's F2, IV-A, IV-B, IV-D, IV-E and benchmarks/scenarios/train/)
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1] / "benchmarks" / "scenarios"
+    root = Path(__file__).resolve().parents[2] / "benchmarks" / "scenarios"
     training = [builtin_scenario(n) for n in ("F2", "IV-A", "IV-B", "IV-D", "IV-E")]
     training += [load_scenario(p) for p in sorted((root / "train").glob("*.yaml"))]
     assert [s.name for s in training[5:]] == ["TR-1", "TR-2", "TR-3"]
