@@ -69,3 +69,85 @@ def test_cli_writes_a_valid_scenario_and_names_a_missing_tool(train1, tmp_path):
     assert scenario_from_dict(raw).duration == pytest.approx(raw["instruments"][0]["trajectory"]["points"][-1][0])
     r = runner.invoke(app, ["scenario", "from-endovis", str(train1), "--tool", "tool4", "--out", str(out)])
     assert r.exit_code == 2 and "tool4" in r.output
+
+
+# --- issue 20: from-endovis never destroys its input, and a bad --out is one line -----------------
+
+def _labels(path, frames=20):
+    """A small EndoVis'15 label file: tool1's HeadPoint moving right, labelled every fifth frame."""
+    entries = [{"class": "image", "filename": f"img_{k:06d}_raw.png",
+                "annotations": [{"class": "HeadPoint", "id": "tool1", "x": 300.0 + 2 * k, "y": 280.0}]}
+               for k in range(1, 5 * frames, 5)]
+    path.write_text(json.dumps(entries))
+    return path
+
+
+def _one_error_line(res, starts):
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {starts}"), res.stderr
+    assert res.exception is None or isinstance(res.exception, SystemExit)  # no traceback
+    return lines[0]
+
+
+def test_from_endovis_refuses_to_overwrite_its_labels(tmp_path):
+    labels = _labels(tmp_path / "X.json")
+    before = labels.read_bytes()
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--out", str(labels)])
+    assert "would destroy the input" in _one_error_line(res, "--out")
+    assert labels.read_bytes() == before  # the labels are intact
+    # the same file by another spelling
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--out", str(tmp_path / "." / "X.json")])
+    _one_error_line(res, "--out")
+    assert labels.read_bytes() == before
+
+
+def test_from_endovis_out_a_folder_or_under_a_file_is_one_line(tmp_path, monkeypatch):
+    labels = _labels(tmp_path / "X.json")
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--out", "."])
+    assert "is a folder" in _one_error_line(res, "--out")
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--out", str(labels / "r.yaml")])
+    assert "which is a file" in _one_error_line(res, "--out")
+
+
+def test_from_endovis_writes_the_scenario_whole_or_not_at_all(tmp_path, monkeypatch):
+    labels = _labels(tmp_path / "X.json")
+    out = tmp_path / "replay.yaml"
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    good = out.read_text()
+    assert scenario_from_dict(yaml.safe_load(good)).instruments[0].name == "tool1"
+
+    real_write = type(out).write_text
+
+    def disk_full(self, text, *args, **kwargs):  # half the text reaches the disk, then ENOSPC
+        real_write(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(type(out), "write_text", disk_full)
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(labels), "--depth", "0.08", "--out", str(out)])
+    assert "No space left on device" in _one_error_line(res, "--out")
+    monkeypatch.undo()
+    assert out.read_text() == good  # the earlier scenario, not half of the new one
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["X.json", "replay.yaml"]  # no temporary left
+
+
+@pytest.mark.parametrize("args, starts, shown", [
+    (["[nope].json"], "LABELS", "[nope].json"),  # Rich markup must not swallow the name
+    (["X.json", "--depth", "inf"], "--depth", "inf"),
+    (["X.json", "--depth", "nan"], "--depth", "nan"),
+])
+def test_from_endovis_bad_arguments_are_one_line(tmp_path, monkeypatch, args, starts, shown):
+    _labels(tmp_path / "X.json")
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", *args, "--out", "r.yaml"])
+    assert shown in _one_error_line(res, starts)
+    assert not (tmp_path / "r.yaml").exists()
+
+
+def test_from_endovis_binary_labels_name_the_file(tmp_path):
+    bad = tmp_path / "labels.json"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe" * 20)
+    res = CliRunner().invoke(app, ["scenario", "from-endovis", str(bad), "--out", str(tmp_path / "r.yaml")])
+    assert "labels.json" in _one_error_line(res, "")

@@ -74,6 +74,10 @@ def test_absurd_safety_limits_are_refused(field, value):
 
 
 # ------------------------------------------------------------------ types and syntax
+def test_a_run_shorter_than_one_step_is_refused():
+    assert "shorter than one control step" in _error(scenario_dict(duration=0.0009, dt=0.002))
+
+
 def test_a_boolean_is_no_number():
     assert "duration: must be a number, not the boolean true" in _error(scenario_dict(duration=True))
     assert "rcm: must be a number" in _error(scenario_dict(rcm=[0.25, True, -0.061]))

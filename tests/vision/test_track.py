@@ -255,12 +255,24 @@ def test_missing_camera_is_a_clear_error(tmp_path):
     assert res.exit_code == 2 and "camera 9 could not be opened" in _text(res)
 
 
-def test_unwritable_output_video_is_a_clear_error_and_keeps_rows(tmp_path, video):
+def test_unwritable_output_video_is_refused_before_any_work(tmp_path, video):
     tips = tmp_path / "t.csv"
     blocker = tmp_path / "file"
     blocker.write_text("a file where a folder should be")
     res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tips), "--out", str(blocker / "a.mp4")])
-    assert res.exit_code == 1 and "rows so far" in _text(res)
+    assert res.exit_code == 2 and "--out" in _text(res) and "which is a file" in _text(res)
+    assert not tips.exists()
+
+
+def test_a_video_that_fails_mid_run_keeps_the_rows(tmp_path, video):
+    # what `track` checks up front can still fail later (a disk that fills, a folder removed):
+    # run_track raises and the CSV holds the rows computed before
+    tips = tmp_path / "t.csv"
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where a folder should be")
+    with pytest.raises(OSError):
+        run_track(open_source(str(video)), TipPipeline(load_detector(SYNTHETIC_MODEL)), tips, blocker / "a.mp4",
+                  SpaceVectorParams(), math.radians(70))
     assert len(_rows(tips)) >= 1
 
 
@@ -357,4 +369,4 @@ def test_invalid_tracks_config_is_a_clear_error(tmp_path, video):
         res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tmp_path / "t.csv"), "--config", str(cfg)])
         assert res.exit_code == 2 and msg in _text(res), (text, res.output)
     res = runner.invoke(app, ["track", "--model", SYN, str(video), "--csv", str(tmp_path / "t.csv"), "--hold", "9"])
-    assert res.exit_code == 2 and "tracks.hold_s: must be in [0, 5] s" in _text(res)
+    assert res.exit_code == 2 and "--hold: must be in [0, 5] s" in _text(res)

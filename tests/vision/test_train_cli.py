@@ -1,11 +1,19 @@
 """``scopepilot train`` builds from a yaml offline and exports an ONNX file the ONNX backend reads."""
 
+import re
+
 import pytest
 from typer.testing import CliRunner
 
 from scopepilot.cli import app
 from scopepilot.vision import OnnxDetector
 from scopepilot.vision.synthetic import write_yolo_dataset
+
+
+def _text(res):
+    """The output as one line of words: no Rich panel borders, no wrapping (which depends on the
+    terminal width and on the length of the temporary paths in the messages)."""
+    return " ".join(re.sub("[│╭╮╰╯─]", " ", res.output).split())
 
 
 def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
@@ -17,7 +25,7 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     assert res.exit_code == 0, res.output
     det = OnnxDetector(out / "best.onnx")
     assert det.input_hw == (64, 96) and list(det.class_names) == ["grasper", "scissors"]
-    assert "mAP50" in res.output
+    assert "mAP50" in _text(res)
     import os
 
     import torch
@@ -84,20 +92,20 @@ def test_train_one_tiny_epoch_exports_a_loadable_onnx(tmp_path):
     export_onnx(pt, (64, 96), tmp_path / "w.onnx")
     res = CliRunner().invoke(app, ["export", str(pt), "--imgsz", "32,64", "--out", str(tmp_path / "w_small.onnx")])
     assert res.exit_code == 0, res.output
-    assert "input 32x64" in res.output
+    assert "input 32x64" in _text(res)
     assert OnnxDetector(tmp_path / "w.onnx").input_hw == (64, 96)
     assert OnnxDetector(tmp_path / "w_small.onnx").input_hw == (32, 64)
 
 
 def test_train_rejects_bad_arguments(tmp_path):
     res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "none.yaml")])
-    assert res.exit_code == 2 and "not found" in " ".join(res.output.split())  # rich wraps long paths
+    assert res.exit_code == 2 and "not found" in _text(res)
     data = write_yolo_dataset(tmp_path / "d", 1, 1)
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--export-imgsz", "100,50"])
-    assert res.exit_code == 2 and "multiples of 32" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "multiples of 32" in _text(res)
     res = CliRunner().invoke(app, ["train", "--data", str(data), "--flipud", "1.5"])
-    assert res.exit_code == 2 and "--flipud" in res.output
+    assert res.exit_code == 2 and "--flipud" in _text(res)
     res = CliRunner().invoke(app, ["export", str(tmp_path / "none.pt"), "--imgsz", "320", "--out", str(tmp_path / "x.onnx")])
-    assert res.exit_code == 2 and "not a .pt weights file" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "not a .pt weights file" in _text(res)
     res = CliRunner().invoke(app, ["export", str(data), "--imgsz", "320", "--out", str(tmp_path / "x.onnx")])
-    assert res.exit_code == 2 and "not a .pt weights file" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "not a .pt weights file" in _text(res)

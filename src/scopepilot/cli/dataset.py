@@ -7,9 +7,11 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from scopepilot.cli.app import app
+from scopepilot.cli.errors import fail, validation_message
 
 console = Console(stderr=True)
 
@@ -77,8 +79,8 @@ def render(
                               **geometry)
                 for k, sc in enumerate(scenarios)]
     except (ScenarioError, ValueError) as err:
-        console.print(f"[red]error:[/red] {err}")
-        raise typer.Exit(code=2)
+        fail(str(err))
+    _check_dataset_out(out, scenario_file)
     mixed = len(scenarios) > 1
     for sc, cfg in zip(scenarios, cfgs):
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
@@ -87,10 +89,20 @@ def render(
             summary = render_dataset(sc, out, cfg, progress=lambda done, total: progress.update(task, completed=done),
                                      prefix=f"{sc.name}_" if mixed else "")
         f, t = summary["frames"], summary["tips"]
-        console.print(f"{sc.name}: {f['train']} train + {f['val']} val frames, {summary['boxes']} tip boxes; tips "
-                      f"visible {t['visible']}, hidden {t['hidden']}, outside {t['outside']}")
+        console.print(escape(f"{sc.name}: {f['train']} train + {f['val']} val frames, {summary['boxes']} tip boxes; "
+                             f"tips visible {t['visible']}, hidden {t['hidden']}, outside {t['outside']}"))
     print(f"data: {out / 'data.yaml'}")
     print(f"preview: {out / ('preview-' + scenarios[0].name + '.png' if mixed else 'preview.png')}")
+
+
+def _check_dataset_out(out: Path, scenario_files: list[Path]) -> None:
+    """Refuse, before any rendering, an --out that is a file, unwritable, or one of the scenario files."""
+    from scopepilot.outputs import OutputError, check_output_dir
+
+    try:
+        check_output_dir(out, "--out", inputs=scenario_files)
+    except OutputError as err:
+        fail(str(err))
 
 
 def _classes(option: str | None, scenario) -> list[str] | None:
@@ -144,11 +156,9 @@ def evaluate(
         # the options left out keep the rendered setting, so the default lives in one place
         alg_b = AlgorithmBConfig(**{**AlgorithmBConfig.rendered().model_dump(), **given})
     except ValidationError as err:
-        console.print(f"[red]error:[/red] --threshold/--channel: {err.errors()[0]['msg']}")
-        raise typer.Exit(code=2)
+        fail(validation_message(err, rename={"threshold": "--threshold", "channel": "--channel"}))
     try:
         result = evaluate_tips(data, model, split=split, match_px=match_px, algorithm_b=alg_b)
     except (FileNotFoundError, ValueError, RuntimeError) as err:
-        console.print(f"[red]error:[/red] {err}")
-        raise typer.Exit(code=2)
+        fail(str(err))
     print(json.dumps(result, indent=2))

@@ -7,10 +7,13 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from scopepilot.cli.app import app
+from scopepilot.cli.errors import fail, warn
+from scopepilot.cli.track import read_yaml_mapping
 
 console = Console()
 
@@ -42,40 +45,45 @@ def detect_eval(
 
     model = model or SHIPPED_MODEL
     if not data.is_file():
-        console.print(f"[red]error:[/red] data file '{data}' not found")
-        raise typer.Exit(2)
+        fail(f"--data: data file '{data}' not found")
+    read_yaml_mapping(data, f"--data {data}")  # a binary or malformed file: one line, not a traceback
     if not model.is_file():
-        console.print(f"[red]error:[/red] model file '{model}' not found")
-        raise typer.Exit(2)
+        fail(f"--model: model file '{model}' not found")
     if model.suffix == ".pt":
-        from scopepilot.vision.ultralytics_detector import validate
-
-        m = validate(data, model, imgsz=imgsz, conf=conf, iou=iou)
+        m = _validate_pt(data, model, imgsz, conf, iou)
         per_class, names = {}, []
     else:
         try:
             det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
         except ModelLoadError as exc:
-            console.print(f"[red]error:[/red] {exc}")
-            raise typer.Exit(2) from exc
+            fail(f"--model: {exc}")
         other = class_names_match(det, data)
         if other is not None:
-            console.print(f"[yellow]warning:[/yellow] data classes {list(other)} differ from the model's {list(det.class_names)}")
+            warn(f"data classes {list(other)} differ from the model's {list(det.class_names)}")
         cols = [TextColumn("[bold]detect-eval"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
         try:
             with Progress(*cols, console=Console(stderr=True)) as progress:
                 task = progress.add_task("images", total=None)
                 res = evaluate_detector(det, data, split, on_image=lambda i, n: progress.update(task, completed=i, total=n))
         except ValueError as exc:
-            console.print(f"[red]error:[/red] {exc}")
-            raise typer.Exit(2) from exc
+            fail(str(exc))
         m = res.as_dict()
         per_class, names = res.class_map50, list(det.class_names)
-    table = Table(title=f"{model.name} on {data} ({split})")
+    table = Table(title=escape(f"{model.name} on {data} ({split})"))  # a title is markup
     for k in ("precision", "recall", "mAP50", "mAP50-95"):
         table.add_column(k, justify="right")
     table.add_row(*(f"{m[k]:.3f}" for k in ("precision", "recall", "mAP50", "mAP50-95")))
     console.print(table)
     if per_class:  # where the mean hides a weak class
-        console.print("mAP50 by class: " + ", ".join(
-            f"{names[c] if c < len(names) else c} {ap:.3f}" for c, ap in sorted(per_class.items())))
+        console.print(escape("mAP50 by class: " + ", ".join(
+            f"{names[c] if c < len(names) else c} {ap:.3f}" for c, ap in sorted(per_class.items()))), soft_wrap=True)
+
+
+def _validate_pt(data: Path, model: Path, imgsz: int, conf: float, iou: float) -> dict[str, float]:
+    """Ultralytics' validator on a .pt model; a missing training extra is one error line."""
+    from scopepilot.vision.ultralytics_detector import validate
+
+    try:
+        return validate(data, model, imgsz=imgsz, conf=conf, iou=iou)
+    except (ImportError, RuntimeError) as exc:
+        fail(str(exc))

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import contextlib
+from typing import Iterator
+
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from scopepilot.cli.app import app
-from scopepilot.cli.train import parse_imgsz
+from scopepilot.cli.errors import fail
+from scopepilot.cli.train import check_out, parse_imgsz
 
 console = Console(stderr=True)
 
@@ -19,7 +24,31 @@ def _report(onnx_path: Path, kind: str = "") -> None:
 
     det = OnnxDetector(onnx_path)
     h, w = det.input_hw
-    console.print(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)})")
+    # soft_wrap: one line whatever the terminal width (a long path must not split the size)
+    console.print(escape(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)})"),
+                  soft_wrap=True)
+
+
+def _check_out(out: Path, inputs: list[Path]) -> None:
+    """Refuse, before the work, an ``--out`` that is an input, a folder, read-only or under a file."""
+    from scopepilot.outputs import check_output_file
+
+    check_out(out, check_output_file, inputs=inputs)
+
+
+@contextlib.contextmanager
+def _written_whole(out: Path) -> Iterator[Path]:
+    """A temporary path beside ``out``, renamed onto it when the block succeeds.
+
+    A failure, Ctrl-C or kill half-way leaves an existing ``out`` as it was, never a
+    truncated model file that `track` would refuse to load.
+    """
+    from scopepilot.outputs import atomic_path, sigterm_as_interrupt
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # kill (SIGTERM) unwinds like Ctrl-C, so that the temporary file is removed too
+    with sigterm_as_interrupt(), atomic_path(out) as tmp:
+        yield tmp
 
 
 @app.command(
@@ -40,10 +69,14 @@ def export(
     from scopepilot.vision.ultralytics_detector import export_onnx
 
     if not weights.is_file() or weights.suffix != ".pt":
-        raise typer.BadParameter(f"'{weights}' is not a .pt weights file", param_hint="WEIGHTS")
+        fail(f"WEIGHTS: '{weights}' is not a .pt weights file")
     size = parse_imgsz(imgsz)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    export_onnx(weights, size, out)
+    _check_out(out, [weights])
+    try:
+        with _written_whole(out) as tmp:
+            export_onnx(weights, size, tmp)
+    except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
+        fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     _report(out)
 
 
@@ -63,13 +96,15 @@ def average(
 ) -> None:
     from scopepilot.vision.ultralytics_detector import average_checkpoints
 
+    _check_out(out, weights)
     try:
-        average_checkpoints(weights, out)
+        with _written_whole(out) as tmp:
+            average_checkpoints(weights, tmp)
     except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
-        raise typer.BadParameter(f"{exc}; install the training extra: pip install 'scopepilot[train]'") from exc
+        fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     except (FileNotFoundError, ValueError) as exc:
-        raise typer.BadParameter(str(exc), param_hint="WEIGHTS") from exc
-    console.print(f"weights {out} (the mean of {len(weights)} checkpoints)")
+        fail(f"WEIGHTS: {exc}")
+    console.print(escape(f"weights {out} (the mean of {len(weights)} checkpoints)"), soft_wrap=True)
 
 
 @app.command(
@@ -94,14 +129,14 @@ def quantize(
     from scopepilot.vision.onnx_detector import ModelLoadError
     from scopepilot.vision.quantize import quantize_int8
 
-    out.parent.mkdir(parents=True, exist_ok=True)
+    _check_out(out, [model, calibration])
     try:
-        with console.status("calibrating and quantizing"):
-            quantize_int8(model, calibration, out, frames=frames, seed=seed)
+        with _written_whole(out) as tmp, console.status("calibrating and quantizing"):
+            quantize_int8(model, calibration, tmp, frames=frames, seed=seed)
     except ImportError as exc:
-        raise typer.BadParameter(f"{exc}; install the 'onnx' package: pip install 'scopepilot[train]'") from exc
+        fail(f"{exc}; install the 'onnx' package: pip install 'scopepilot[train]'")
     except ModelLoadError as exc:
-        raise typer.BadParameter(str(exc), param_hint="MODEL") from exc
+        fail(f"MODEL: {exc}")
     except (FileNotFoundError, ValueError) as exc:
-        raise typer.BadParameter(str(exc), param_hint="--calibration") from exc
+        fail(f"--calibration: {exc}")
     _report(out, "int8, ")

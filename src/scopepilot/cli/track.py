@@ -3,17 +3,28 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Optional
 
 import typer
 import yaml
+from pydantic import ValidationError
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from scopepilot.cli.app import app
+from scopepilot.cli.errors import fail, finite_option, validation_message, warn
 
 console = Console(stderr=True)
+
+#: the sections a --config file may hold
+CONFIG_SECTIONS = ("perception", "space_vector", "tracks")
+#: containers cv2.VideoWriter writes with the mp4v codec (any other name fails only at the first frame)
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".mkv")
+#: the command-line options that override fields of the speed profile
+PROFILE_OPTIONS = {"r_px": "--r", "R_px": "--R", "v_max": "--vmax"}
 
 
 @app.command(
@@ -27,78 +38,212 @@ console = Console(stderr=True)
         "--config treats each frame alone, as the seed. INPUT is a video file, a folder of images, or a camera index (0, 1, …). "
         "Writes an annotated video (ROIs, tip barycenters, tracking point, r and R circles, commanded "
         "direction and speed) and a long-format CSV: one row per tip per frame, an empty frame as "
-        "one row with n_tips=0. Rows are flushed as they are computed, so an abort keeps them."
+        "one row with n_tips=0. Rows are flushed as they are computed, so an abort keeps them; "
+        "Ctrl-C and SIGTERM (kill) stop the same way, with the video finalized (playable) up to "
+        "the last frame written. An output that is an input (the video, an image of the folder, "
+        "--model, --config) is refused before any work."
     ),
 )
 def track(
     input: str = typer.Argument(..., help="Video file, folder of images, or camera index."),
     model: Optional[Path] = typer.Option(None, "--model", "-m", help="ONNX detector (Ultralytics export); default: the shipped model."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Annotated video (.mp4). Omit to skip drawing."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Annotated video (.mp4; .m4v, .mov, .avi, .mkv also work). Omit to skip drawing."),
     csv: Path = typer.Option(Path("tips.csv"), "--csv", help="Per-frame CSV output."),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion), 'space_vector' (profile, weighting) and 'tracks' (hold_s, gate_px, confirm_frames, merge_px) sections."),
     hold: Optional[float] = typer.Option(None, "--hold", help="Seconds a tip the detector misses is held (0: only each frame's tips); default: tracks.hold_s of --config, else 0.3."),
     conf: float = typer.Option(0.25, "--conf", min=0.0, max=1.0, help="Detector confidence threshold."),
-    otsu: bool = typer.Option(False, "--otsu", help="Algorithm B with an automatic (Otsu) threshold instead of [tr_min, tr_max]."),
-    hfov_deg: float = typer.Option(70.0, "--hfov", help="Horizontal field of view of the camera (degrees)."),
+    otsu: bool = typer.Option(False, "--otsu", help="Algorithm B with an automatic (Otsu) threshold instead of the fixed band tr_min..tr_max."),
+    hfov_deg: float = typer.Option(70.0, "--hfov", help="Horizontal field of view of the camera (degrees, between 0 and 180)."),
     r_px: Optional[float] = typer.Option(None, "--r", help="Inner radius r (px): no motion inside."),
     R_px: Optional[float] = typer.Option(None, "--R", help="Outer radius R (px): full speed V_max outside."),
     v_max: Optional[float] = typer.Option(None, "--vmax", help="V_max (m/s)."),
     mode: str = typer.Option("fused", "--mode", help="'fused': V_s(d)·n of the Eq. 14 point (seed 000); 'tips': Σ γ_i V_s(d_i) n_i (seed 001 E.1)."),
-    fps: float = typer.Option(30.0, "--fps", help="Frame rate for time_s when INPUT is a folder (videos use their own)."),
+    fps: float = typer.Option(30.0, "--fps", help="Frame rate (frames/s, > 0) for time_s when INPUT is a folder, or a video or camera that reports none (videos use their own)."),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", min=1, help="Stop after this many frames."),
-    threads: int = typer.Option(2, "--threads", min=1, help="ONNX Runtime intra-op threads."),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, show_default="2, or the cores available if fewer",
+                                          help="ONNX Runtime intra-op threads; more than the CPU cores available is lowered to that number, with a warning."),
     class_nms: bool = typer.Option(False, "--class-nms", help="Class-wise NMS (Ultralytics' default) instead of one box per tip."),
     spin: bool = typer.Option(False, "--spin", help="Busy-waiting ONNX Runtime threads: faster on an idle CPU, slower on a shared one."),
 ) -> None:
-    from scopepilot.control.space_vector import SpaceVectorParams
-    from scopepilot.vision import ModelLoadError, PerceptionConfig, TipPipeline, load_detector
+    from scopepilot.outputs import sigterm_as_interrupt
+    from scopepilot.vision import ModelLoadError, TipPipeline, load_detector
     from scopepilot.vision.sources import SourceError, open_source
-    from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
     from scopepilot.vision.tracker import run_track
 
     if mode not in ("fused", "tips"):
-        raise typer.BadParameter(f"--mode must be 'fused' or 'tips', got '{mode}'")
-    cfg_data: dict = {}
-    if config is not None:
-        if not config.is_file():
-            raise typer.BadParameter(f"config file '{config}' not found", param_hint="--config")
-        cfg_data = yaml.safe_load(config.read_text()) or {}
-    try:
-        perception = PerceptionConfig.model_validate(cfg_data.get("perception", {}))
-        if otsu:
-            perception = perception.model_copy(update={"algorithm_b": perception.algorithm_b.model_copy(update={"threshold": "otsu"})})
-        sv = SpaceVectorParams.model_validate(cfg_data.get("space_vector", {}))
-        overrides = {k: v for k, v in (("r_px", r_px), ("R_px", R_px), ("v_max", v_max)) if v is not None}
-        if overrides:
-            profile = type(sv.profile).model_validate({**sv.profile.model_dump(), **overrides})
-            sv = sv.model_copy(update={"profile": profile})
-        tracks = TipTracks(TipTrackConfig.from_mapping(cfg_data.get("tracks"),
-                                                       **({"hold_s": hold} if hold is not None else {})))
-    except ValueError as exc:
-        console.print(f"[red]error:[/red] invalid parameters: {exc}")
-        raise typer.Exit(2) from exc
+        fail(f"--mode: must be 'fused' or 'tips', got '{mode}'")
+    _check_numbers(fps=fps, hfov_deg=hfov_deg)
+    threads = _bounded_threads(threads)
+    cfg_data = _load_config(config) if config is not None else {}
+    perception, sv, tracks = _parameters(cfg_data, config, otsu, {"r_px": r_px, "R_px": R_px, "v_max": v_max}, hold)
+    _check_outputs(input, model, config, csv, out)
     try:
         detector = load_detector(model, conf=conf, threads=threads, spin=spin, agnostic=not class_nms)
         source = open_source(input, fps=fps, max_frames=max_frames)
     except (ModelLoadError, SourceError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        raise typer.Exit(2) from exc
+        fail(str(exc))
 
     pipeline = TipPipeline(detector, perception)
     columns = [TextColumn("[bold]track"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn()]
-    with Progress(*columns, console=console, transient=False) as progress:
+    kept = escape(str(csv)) + (f", the annotated frames so far in {escape(str(out))}" if out else "")
+    # kill (SIGTERM) takes the Ctrl-C path: run_track's `finally` releases the video writer, so the
+    # MP4 gets its index and stays playable, and the CSV keeps every row written
+    with sigterm_as_interrupt(), Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task("frames", total=source.n_frames)
         try:
             summary = run_track(source, pipeline, csv, out, sv, math.radians(hfov_deg), mode,  # type: ignore[arg-type]
                                 on_frame=lambda i: progress.advance(task), tracks=tracks)
         except KeyboardInterrupt:
-            console.print(f"[yellow]interrupted[/yellow]: rows so far are in {csv}")
+            console.print(f"[yellow]interrupted[/yellow]: rows so far are in {kept}")
             raise typer.Exit(130)
-        except (RuntimeError, OSError) as exc:  # e.g. the annotated video cannot be written
-            console.print(f"[red]error:[/red] {exc}; rows so far are in {csv}")
+        except (RuntimeError, OSError) as exc:  # e.g. the disk fills while the video is written
+            console.print(f"[red]error:[/red] {escape(str(exc))}; rows so far are in {kept}")
             raise typer.Exit(1) from exc
-    console.print(
+    console.print(escape(
         f"{summary.frames} frames ({summary.frames_with_tips} with tips, {summary.frames_with_held} with a tip held, "
         f"{summary.bad_frames} unreadable) "
         f"in {summary.wall_s:.1f} s = {summary.fps:.1f} frames/s → {csv}" + (f", {out}" if out else "")
-    )
+    ), soft_wrap=True)
+
+
+def _check_numbers(fps: float, hfov_deg: float) -> None:
+    """Refuse a frame rate or field of view that would give NaN times or a degenerate camera.
+
+    (Options with a range, such as ``--conf``, are checked by typer, NaN included.)
+    """
+    finite_option(fps, "--fps", positive=True)  # time_s = frame / fps
+    # the pinhole focal length is (w/2) / tan(hfov/2): infinite at 0°, zero at 180°
+    if not (math.isfinite(hfov_deg) and 0.0 < hfov_deg < 180.0):
+        fail(f"--hfov: must be a finite angle between 0 and 180 degrees (exclusive), got {hfov_deg}")
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask, which containers restrict), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _bounded_threads(threads: int | None) -> int:
+    """``--threads``, at most the cores available (more only oversubscribe them; 10 000 stalls the machine)."""
+    cores = available_cores()
+    if threads is None:
+        return min(2, cores)
+    if threads > cores:
+        warn(f"--threads {threads} is more than the {cores} CPU core(s) available; using {cores}")
+        return cores
+    return threads
+
+
+def read_yaml_mapping(path: Path, where: str) -> dict:
+    """A YAML file that must hold a mapping (empty file: ``{}``); any flaw is one :func:`fail` line.
+
+    ``where`` starts every message (``"--config c.yaml"``). Missing, a folder, unreadable, not
+    UTF-8 (binary, UTF-16), invalid YAML and a top level other than a mapping are refused.
+    """
+    if not path.is_file():
+        fail(f"{where}: file not found" if not path.exists() else f"{where}: is a folder, not a YAML file")
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        fail(f"{where}: cannot be read ({exc.strerror or exc})")
+    except UnicodeDecodeError:
+        fail(f"{where}: is not UTF-8 text (a binary file, or another encoding such as UTF-16); save it as UTF-8 YAML")
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        fail(f"{where}: is not valid YAML: {_yaml_problem(exc)}")
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        fail(f"{where}: must be a YAML mapping (key: value lines), got {type(data).__name__}")
+    return data
+
+
+def _load_config(path: Path) -> dict:
+    """The ``--config`` YAML as a mapping of known sections; any flaw is one line naming the file."""
+    where = f"--config {path}"
+    data = read_yaml_mapping(path, where)
+    unknown = sorted(str(k) for k in data if k not in CONFIG_SECTIONS)
+    if unknown:
+        fail(f"{where}: unknown section(s) {', '.join(unknown)}; the sections are {', '.join(CONFIG_SECTIONS)}")
+    return data
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """What PyYAML found wrong and where (line, column), on one line, without its source excerpt."""
+    problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
+    mark = getattr(exc, "problem_mark", None)
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else problem
+
+
+def _section(cfg_data: dict, name: str) -> object:
+    """A config section; an empty one (``perception:`` alone) means the defaults."""
+    value = cfg_data.get(name)
+    return {} if value is None else value
+
+
+def _parameters(cfg_data: dict, config: Path | None, otsu: bool, profile_options: dict[str, float | None],
+                hold: float | None):
+    """``(PerceptionConfig, SpaceVectorParams, TipTracks)`` from the config file, then the options over it."""
+    from scopepilot.control.space_vector import SpaceVectorParams
+    from scopepilot.vision import PerceptionConfig
+    from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
+
+    where = f"--config {config}: " if config is not None else ""
+    try:
+        perception = PerceptionConfig.model_validate(_section(cfg_data, "perception"))
+    except ValidationError as err:
+        fail(where + validation_message(err, prefix="perception."))
+    if otsu:
+        perception = perception.model_copy(update={"algorithm_b": perception.algorithm_b.model_copy(update={"threshold": "otsu"})})
+    try:
+        sv = SpaceVectorParams.model_validate(_section(cfg_data, "space_vector"))
+    except ValidationError as err:
+        fail(where + validation_message(err, prefix="space_vector."))
+    sv = _with_profile_options(sv, profile_options)
+    try:
+        track_cfg = TipTrackConfig.from_mapping(cfg_data.get("tracks"))
+    except (TypeError, ValueError) as exc:  # TypeError: a key the dataclass lacks slipped through
+        fail(where + str(exc))
+    if hold is not None:
+        try:
+            track_cfg = TipTrackConfig.from_mapping(cfg_data.get("tracks"), hold_s=hold)
+        except ValueError as exc:
+            fail("--hold: " + str(exc).removeprefix("tracks.hold_s: "))
+    return perception, sv, TipTracks(track_cfg)
+
+
+def _with_profile_options(sv, options: dict[str, float | None]):
+    """``sv`` with the speed profile's fields given as ``--r``/``--R``/``--vmax``; errors name the option."""
+    given = {k: v for k, v in options.items() if v is not None}
+    if not given:
+        return sv
+    try:
+        profile = type(sv.profile).model_validate({**sv.profile.model_dump(), **given})
+    except ValidationError as err:
+        rename = {k: PROFILE_OPTIONS[k] for k in given}
+        # a model-level error (R not larger than r) concerns the radii given on the command line
+        rename[""] = "/".join(PROFILE_OPTIONS[k] for k in ("r_px", "R_px") if k in given) or "space_vector.profile"
+        fail(validation_message(err, prefix="space_vector.profile.", rename=rename))
+    return sv.model_copy(update={"profile": profile})
+
+
+def _check_outputs(input: str, model: Path | None, config: Path | None, csv: Path, out: Path | None) -> None:
+    """Refuse, before any work, an output that is an input, a folder, read-only, or the other output."""
+    from scopepilot.outputs import OutputError, check_output_file
+    from scopepilot.vision import SHIPPED_MODEL
+    from scopepilot.vision.sources import input_files
+
+    inputs = [*input_files(input), model or SHIPPED_MODEL, *([config] if config is not None else [])]
+    try:
+        check_output_file(csv, "--csv", inputs=inputs)
+        if out is not None:
+            check_output_file(out, "--out", inputs=inputs)
+            if out.resolve() == csv.resolve():
+                fail(f"--out: {out} is also the --csv file; give the video and the CSV different names")
+            if out.suffix.lower() not in VIDEO_SUFFIXES:
+                fail(f"--out: {out} is not a video file name; end it in {', '.join(VIDEO_SUFFIXES)}")
+    except OutputError as exc:
+        fail(str(exc))

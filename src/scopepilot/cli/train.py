@@ -7,22 +7,35 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from scopepilot.cli.app import app
+from scopepilot.cli.errors import fail
 
 console = Console(stderr=True)
 
 
-def parse_imgsz(text: str) -> int | tuple[int, int]:
+def parse_imgsz(text: str, option: str = "--imgsz") -> int | tuple[int, int]:
+    """``N`` or ``(H, W)`` (px) from ``"N"``, ``"H,W"`` or ``"HxW"``; :func:`fail` naming ``option`` otherwise."""
     parts = [p for p in text.replace("x", ",").split(",") if p]
     try:
         vals = [int(p) for p in parts]
-    except ValueError as exc:
-        raise typer.BadParameter(f"image size must be N or H,W in pixels, got '{text}'") from exc
+    except ValueError:
+        fail(f"{option}: image size must be N or H,W in pixels, got '{text}'")
     if len(vals) not in (1, 2) or any(v <= 0 or v % 32 for v in vals):
-        raise typer.BadParameter(f"image size must be N or H,W, multiples of 32 (the largest stride), got '{text}'")
+        fail(f"{option}: image size must be N or H,W, multiples of 32 (the largest stride), got '{text}'")
     return vals[0] if len(vals) == 1 else (vals[0], vals[1])
+
+
+def check_out(path: Path, check, option: str = "--out", inputs=()) -> Path:
+    """``check(path, option, inputs)`` from :mod:`scopepilot.outputs`, its refusal as one ``error:`` line."""
+    from scopepilot.outputs import OutputError
+
+    try:
+        return check(path, option, inputs=list(inputs))
+    except OutputError as exc:
+        fail(str(exc))
 
 
 @app.command(
@@ -54,20 +67,40 @@ def train(
     from scopepilot.vision.ultralytics_detector import train as train_model
 
     if not data.is_file():
-        raise typer.BadParameter(f"data file '{data}' not found", param_hint="--data")
+        fail(f"--data: data file '{data}' not found")
     try:
-        resolve_model_config(model)
+        cfg = resolve_model_config(model)
     except FileNotFoundError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--model") from exc
-    exp = parse_imgsz(export_imgsz) if export_imgsz else None
+        fail(f"--model: {exc}")
+    exp = parse_imgsz(export_imgsz, "--export-imgsz") if export_imgsz else None
+    _check_run_folder(out, data, cfg)
     columns = [TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn()]
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
-        result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
-                             export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs, on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+        try:
+            result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
+                                 export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs,
+                                 on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+        except (ImportError, RuntimeError) as exc:  # the training extra is not installed
+            fail(str(exc))
     m = result.metrics
-    console.print(f"weights {result.weights}\nonnx    {result.onnx}")
+    console.print(escape(f"weights {result.weights}\nonnx    {result.onnx}"), soft_wrap=True)
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")
+
+
+def _check_run_folder(out: Path, data: Path, model_file: Path) -> None:
+    """Refuse a run folder that is unusable, or holds the weights to continue from.
+
+    Ultralytics writes ``weights/best.pt``, ``last.pt`` and ``args.yaml`` into the run folder
+    over whatever is there, so ``--model runs/a/weights/best.pt --out runs/a`` would overwrite
+    the very weights the run starts from.
+    """
+    from scopepilot.outputs import check_output_dir
+
+    check_out(out, check_output_dir, inputs=[data, model_file])
+    if out.resolve() in model_file.resolve().parents:
+        fail(f"--out: {out} holds the --model file {model_file}, which training would overwrite; "
+             "choose another run folder")
 
 
 @app.command(
@@ -84,8 +117,10 @@ def make_tip_data(
     n_val: int = typer.Option(150, "--val", min=1, help="Validation images."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
+    from scopepilot.outputs import check_output_dir
     from scopepilot.vision.synthetic import write_yolo_dataset
 
+    check_out(out, check_output_dir)
     with console.status(f"rendering {n_train + n_val} images"):
         yaml_path = write_yolo_dataset(out, n_train, n_val, seed=seed)
-    console.print(f"data set → {yaml_path}")
+    console.print(escape(f"data set → {yaml_path}"), soft_wrap=True)

@@ -171,6 +171,9 @@ class Scenario(ConfigModel):
                              "name (it prefixes its columns in timeseries.csv)")
         for kind in self.alternatives:
             self.controller_params(kind)  # every alternative must be valid too
+        if round(self.duration / self.dt) < 1:
+            raise ValueError(f"duration ({self.duration} s) is shorter than one control step dt ({self.dt} s): "
+                             "the run would have no step")
         if self.duration / self.dt > 5_000_000:
             raise ValueError("duration/dt: more than 5 million steps; shorten the run or enlarge dt")
         return self
@@ -278,7 +281,10 @@ def read_yaml(path: Path, what: str = "scenario") -> Any:
     try:
         return yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as err:
-        raise ScenarioError(f"{path}: not valid YAML: {' '.join(str(err).split())}") from None
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or " ".join(str(err).split())
+        raise ScenarioError(f"{path}: not valid YAML{where}: {problem}") from None
 
 
 #: fields that are discriminated unions: pydantic puts the chosen tag in the error path; users never wrote it

@@ -6,6 +6,7 @@ is yielded as ``None`` with a note, so that the caller records it instead of sto
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -61,6 +62,28 @@ def _video_frames(cap: cv2.VideoCapture, fps: float, n: int | None, max_frames: 
         i += 1
 
 
+def _finite_fps(value: float) -> bool:
+    """``value`` is a usable frame rate (frames/s): finite and > 0 (OpenCV reports 0 or NaN when unknown)."""
+    return bool(value) and math.isfinite(value) and value > 0
+
+
+def folder_images(folder: Path) -> list[Path]:
+    """The images of ``folder`` that a folder source reads, in the order it reads them (by name)."""
+    return sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def input_files(spec: str) -> list[Path]:
+    """The files ``open_source(spec)`` would read: the video, or the folder's images (none for a camera).
+
+    ``scopepilot track`` refuses an output that is one of them, so that ``--out`` or
+    ``--csv`` can never overwrite what is being read.
+    """
+    if spec.isdigit():
+        return []
+    path = Path(spec)
+    return folder_images(path) if path.is_dir() else [path]
+
+
 def _folder_frames(files: list[Path], fps: float, max_frames: int | None):
     for i, f in enumerate(files[:max_frames] if max_frames else files):
         img = cv2.imread(str(f), cv2.IMREAD_COLOR)
@@ -75,17 +98,18 @@ def open_source(spec: str, fps: float = 30.0, max_frames: int | None = None) -> 
     SourceError
         With the path and a hint, when nothing can be read from ``spec``.
     """
-    if fps <= 0:
-        raise ValueError(f"fps must be positive, got {fps}")
+    if not _finite_fps(fps):
+        raise ValueError(f"fps must be a finite number of frames/s > 0, got {fps}")
     if spec.isdigit():
         cap = cv2.VideoCapture(int(spec))
         if not cap.isOpened():
             raise SourceError(f"camera {spec} could not be opened (is a camera connected and free?)")
-        cam_fps = cap.get(cv2.CAP_PROP_FPS) or fps
+        cam_fps = cap.get(cv2.CAP_PROP_FPS)
+        cam_fps = cam_fps if _finite_fps(cam_fps) else fps
         return FrameSource(f"camera {spec}", cam_fps, max_frames, _video_frames(cap, cam_fps, None, max_frames), cap)
     path = Path(spec)
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        files = folder_images(path)
         if not files:
             raise SourceError(f"folder '{path}' holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
         n = len(files) if max_frames is None else min(len(files), max_frames)
@@ -96,7 +120,7 @@ def open_source(spec: str, fps: float = 30.0, max_frames: int | None = None) -> 
     if not cap.isOpened():
         raise SourceError(f"video '{path}' could not be opened (unreadable file or unsupported codec)")
     vfps = cap.get(cv2.CAP_PROP_FPS)
-    vfps = vfps if vfps and np.isfinite(vfps) and vfps > 0 else fps
+    vfps = vfps if _finite_fps(vfps) else fps
     count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
     n = count if count > 0 else None
     if n is not None and max_frames is not None:

@@ -110,11 +110,13 @@ def run_track(
     csv_path : path
         Long-format CSV (:mod:`scopepilot.vision.track_csv`).
     out_video : path, optional
-        Annotated video (mp4v); skipped when ``None``.
+        Annotated video (mp4v); skipped when ``None``. Released in every case, a
+        ``KeyboardInterrupt`` included, so that the file is a playable video of the frames
+        written.
     params : SpaceVectorParams
         Speed profile (r, R, V_max, K) and weighting.
     hfov_rad : float
-        Horizontal field of view (rad) of the camera, for the bearings.
+        Horizontal field of view (rad) of the camera, for the bearings; in (0, π).
     mode : {"fused", "tips"}
     on_frame : callable, optional
         Called with the frame index after each frame (progress bar).
@@ -125,6 +127,9 @@ def run_track(
         ``time_s``; ``None``: each frame alone, as in the seed. An unreadable frame counts
         as a frame with no tip found.
     """
+    if not (math.isfinite(hfov_rad) and 0.0 < hfov_rad < math.pi):  # tan(hfov/2) must be finite and > 0
+        source.close()
+        raise ValueError(f"hfov_rad must be a finite angle in (0, pi) rad, got {hfov_rad}")
     clock = clock or time.perf_counter
     summary = TrackSummary()
     writer: cv2.VideoWriter | None = None
@@ -173,10 +178,12 @@ def run_track(
             if on_frame is not None:
                 on_frame(index)
     finally:
+        # the writer first: only release() writes the MP4's index, without which no player opens
+        # the file, whereas the CSV is already flushed row by row
+        if writer is not None:
+            writer.release()
         summary.wall_s = clock() - t0
         summary.rows = csv_w.rows
         csv_w.close()
-        if writer is not None:
-            writer.release()
         source.close()
     return summary
