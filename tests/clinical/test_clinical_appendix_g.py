@@ -91,3 +91,59 @@ def test_params_cli_json_and_errors(tmp_path):
     broken.write_text("case,instrument\nx,y\n")
     res = runner.invoke(app, ["params", "--width", "720", "--height", "576", "--table", str(broken)])
     assert res.exit_code == 2 and "missing column(s) statistic" in res.output
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--width", "nan", "--height", "576"], ["--width: must be a whole number of pixels", "'nan'"]),
+    (["--width", "inf", "--height", "576"], ["--width", "'inf'"]),
+    (["--width", "720", "--height", "-inf"], ["--height", "'-inf'"]),
+    (["--width", "1e300", "--height", "576"], ["--width", "'1e300'"]),
+    (["--width", "720.5", "--height", "576"], ["--width", "'720.5'"]),
+    (["--width", "99999999999999999999", "--height", "576"], ["--width: must be from 1 to 65535 pixels"]),
+    (["--width", "0", "--height", "576"], ["--width: must be from 1 to 65535"]),
+    (["--width", "[w]", "--height", "576"], ["'[w]'"]),
+    (["--width", "720", "--height", "576", "--ratio-50", "median"],
+     ["--ratio-50: must be one of percentile, mean, got 'median'"]),
+    (["--width", "720", "--height", "576", "--case", "[7]"], ["--case: unknown case '[7]'", "valid choices"]),
+    (["--width", "720", "--height", "576", "--instrument", "[scalpel]"], ["'[scalpel]'", "valid choices"]),
+])
+def test_params_bad_options_are_one_line_errors(args, needles):
+    from clinical_cli import assert_one_line_error
+
+    assert_one_line_error(runner.invoke(app, ["params", *args]), *needles)
+
+
+@pytest.mark.parametrize("content, needles", [
+    (bytes(range(256)) * 8, ["not a text CSV", "pass the table.csv"]),
+    ("# width=wide,height=576\ncase,instrument,statistic,p2,p25,p50,p75,p98,mean\n",
+     ["width='wide'", "fix or delete the line"]),
+    ("case,instrument,statistic,p2,p25,p50,p75,p98,mean,n\nA,Total,ratio,0.1,0.2,0.3,0.4,0.5,0.3,many\n",
+     ["column 'n' must be a whole number", "'many'"]),
+    ("case,instrument,statistic,p2,p25,p50,p75,p98,mean\nA,Total,ratio,0.1,0.2,0.3,0.4,inf,0.3\n",
+     ["column 'p98'", "finite"]),
+    ("case,instrument,statistic,p2,p25,p50,p75,p98,mean\nA,Total,ratio,0.1,0.2,0.3,0.4,0.5\x00,0.3\n",
+     ["column 'p98' must be a number"]),
+])
+def test_params_unreadable_table_is_a_one_line_error(tmp_path, content, needles):
+    from clinical_cli import assert_one_line_error
+
+    table = tmp_path / "[t].csv"
+    table.write_bytes(content if isinstance(content, bytes) else content.encode())
+    res = runner.invoke(app, ["params", "--width", "720", "--height", "576", "--table", str(table)])
+    assert_one_line_error(res, "[t].csv", *needles)
+
+
+def test_params_table_that_is_a_folder_says_so(tmp_path):
+    from clinical_cli import assert_one_line_error
+
+    res = runner.invoke(app, ["params", "--width", "720", "--height", "576", "--table", str(tmp_path)])
+    assert_one_line_error(res, "is a folder, not a file")
+
+
+def test_advice_never_leaves_the_image():
+    t = seed_table()
+    for w, h in ((1, 1), (720, 576), (65535, 65535)):
+        a = recommend_parameters(t, w, h)
+        assert a.R_max_px <= a.half_diagonal_px
+    with pytest.raises(TableError, match="1 to 65535"):
+        recommend_parameters(t, 65536, 576)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
 from clinical_blobs import BlobDetectorFactory
+from clinical_labels import write_endovis
 from conftest import VIDEO_LENGTHS
 from scopepilot.clinical.engine import EngineConfig, run_units
 from scopepilot.clinical.pipeline import run_stats
@@ -87,27 +90,32 @@ def test_stale_cache_entry_is_recomputed(blob_videos, tmp_path):
     assert sorted(run_units(units2, cfg).from_cache) == sorted(VIDEO_LENGTHS)
 
 
-def test_default_detector_missing_gives_clear_error(blob_videos):
+def test_default_detector_missing_gives_clear_error(blob_videos, monkeypatch):
+    # a checkout without the vision package: None in sys.modules makes the import fail
+    monkeypatch.setitem(sys.modules, "scopepilot.vision", None)
     root, _ = blob_videos
     unit = discover(root / "a.avi")[0]
-    try:
-        import scopepilot.vision as vision
-        has = hasattr(vision, "load_detector")
-    except ImportError:
-        has = False
-    if has:
-        pytest.skip("scopepilot.vision.load_detector exists in this checkout")
     with pytest.raises(DetectorUnavailable, match="scopepilot.vision.load_detector cannot be imported"):
         read_unit(unit)
+    result = run_units([unit], EngineConfig(workers=1))
+    assert list(result.failed) == ["a.avi"] and result.bad_input == ["a.avi"]
+    assert "run `stats` on labels" in result.failed["a.avi"]
 
 
-def test_local_and_ray_engines_give_identical_tables(blob_videos, endovis_dir, tmp_path):
-    ray = pytest.importorskip("ray", reason="Ray is in the test extra: pip install '.[test]'")
+def test_local_and_ray_engines_give_identical_tables(blob_videos, tmp_path):
+    import ray  # in the test extra: a missing Ray fails here instead of skipping unseen
     from ray import cloudpickle
 
     import clinical_blobs
     cloudpickle.register_pickle_by_value(clinical_blobs)  # Ray workers do not see tests/ on sys.path
     root, _ = blob_videos
+    labels_dir = tmp_path / "labels"
+    labels_dir.mkdir()
+    rng = np.random.default_rng(7)
+    for i in range(3):  # labels made here, so the test runs without ../shared
+        write_endovis(labels_dir / f"seq{i}.json",
+                      [[(f"tool{j + 1}", *map(float, rng.uniform([0, 0], [720, 576]))) for j in range(k)]
+                       for k in rng.integers(1, 4, size=30)])  # 1..3 tips: every frame labelled
     units = discover(root, detector_factory=BlobDetectorFactory())
     local = run_units(units, EngineConfig(engine="local", workers=2))
     progress = Counting()
@@ -115,11 +123,12 @@ def test_local_and_ray_engines_give_identical_tables(blob_videos, endovis_dir, t
              runtime_env={"env_vars": {"RAY_DEDUP_LOGS": "0"}})
     try:
         remote = run_units(units, EngineConfig(engine="ray", workers=2), progress)
-        labels = run_units(discover(endovis_dir), EngineConfig(engine="ray", workers=2))
+        labels = run_units(discover(labels_dir), EngineConfig(engine="ray", workers=2))
     finally:
         ray.shutdown()
     assert not remote.failed and not labels.failed
     assert progress.frames_seen == 90 and len(progress.videos) == 3
     assert compute_table(remote.records).rows == compute_table(local.records).rows
-    local_labels = run_units(discover(endovis_dir), EngineConfig(workers=2))
+    local_labels = run_units(discover(labels_dir), EngineConfig(workers=2))
     assert compute_table(labels.records).rows == compute_table(local_labels.records).rows
+    assert sum(r.n_frames for r in labels.records) == 90

@@ -1,19 +1,28 @@
-"""``scopepilot params``: Appendix G's recommended r, R, K and V_max for an image size."""
+"""``scopepilot params``: Appendix G's recommended r, R, K and V_max for an image size.
+
+Also holds ``pixels_option``, the ``--width``/``--height`` option ``params`` and ``stats`` share.
+"""
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from scopepilot.cli.app import app
+from scopepilot.cli.errors import fail
+from scopepilot.cli.options import choice_parser, int_parser
+from scopepilot.clinical.records import MAX_IMAGE_PX
 
 
-class Ratio50(str, Enum):
-    percentile = "percentile"
-    mean = "mean"
+def pixels_option(option: str, help_text: str, default=...):
+    """A ``--width``/``--height`` option: a whole number of pixels, 1 to MAX_IMAGE_PX."""
+    return typer.Option(default, option, help=help_text, metavar="PX",
+                        parser=int_parser(option, 1, MAX_IMAGE_PX, "pixels"))
+
+
+RATIO_50 = ("percentile", "mean")
 
 
 @app.command(
@@ -25,12 +34,14 @@ class Ratio50(str, Enum):
         "the ratio row of a Table-I-like table: by default seed 001's Table I (shipped), "
         "cumulative case, 'Total' row (0.06, 0.38, 0.74). Also prints the advice on K "
         "(0 < K < 10, little effect) and V_max (above the fastest instrument tip; the seed "
-        "bounds tip speed by 300 mm/s). Example: scopepilot params --width 1920 --height 1080"
+        "bounds tip speed by 300 mm/s). The advice stays in the image: a --table whose "
+        "ratio row exceeds 1 (tips outside the image) is refused. Bad input is a one-line "
+        "error (exit code 2). Example: scopepilot params --width 1920 --height 1080"
     ),
 )
 def params(
-    width: int = typer.Option(..., "--width", help="Image width in pixels (2*u0)."),
-    height: int = typer.Option(..., "--height", help="Image height in pixels (2*v0)."),
+    width: int = pixels_option("--width", f"Image width in pixels (2*u0), 1 to {MAX_IMAGE_PX}."),
+    height: int = pixels_option("--height", f"Image height in pixels (2*v0), 1 to {MAX_IMAGE_PX}."),
     table: Optional[Path] = typer.Option(
         None, "--table",
         help="A table.csv written by `scopepilot stats` (your own recordings) instead of "
@@ -43,8 +54,9 @@ def params(
         None, "--instrument",
         help="Row's instrument class as printed (e.g. 'Bipolar forceps'); default the "
              "case's Total / Sub-total row."),
-    ratio_50: Ratio50 = typer.Option(
-        Ratio50.percentile, "--ratio-50",
+    ratio_50: str = typer.Option(
+        "percentile", "--ratio-50", metavar="[percentile|mean]",
+        parser=choice_parser("--ratio-50", RATIO_50),
         help="Which statistic is ratio_0.5: the 50th percentile or the mean (the seed allows "
              "either; they differ for some rows)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -54,8 +66,7 @@ def params(
 
     try:
         advice = recommend_parameters(load_table(table), width, height, case=case,
-                                      instrument=instrument, ratio_50=ratio_50.value)
+                                      instrument=instrument, ratio_50=ratio_50)
     except TableError as e:
-        typer.echo(f"Error: {e}", err=True)
-        raise typer.Exit(2) from None
+        fail(str(e))
     typer.echo(advice.model_dump_json(indent=2) if as_json else advice_text(advice))

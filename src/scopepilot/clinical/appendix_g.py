@@ -11,6 +11,12 @@ percentile or the mean" (both offered). The ratios are taken from the table's pr
 divided by 1101.45, the half diagonal of 1920×1080, reproduce them after rounding).
 K: ``0 < K < 10``, little effect. V_max: above the fastest instrument tip, which the
 seed bounds by 300 mm/s.
+
+The advice is bounded by the image: a tip in the image is at most ``D`` from its centre,
+so every ratio lies in ``[0, 1]`` and ``R ≤ D``. A table whose ratio row leaves ``[0, 1]``
+describes tips outside the image (bad labels, or the wrong image size) and is refused
+rather than turned into radii no image has. ``scopepilot stats`` never writes such a row:
+it leaves frames with impossible tips out (:mod:`scopepilot.clinical.records`).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
+from scopepilot.clinical.records import MAX_IMAGE_PX
 from scopepilot.clinical.table1 import StatsTable, TableError, TableRow
 
 K_RANGE = (0.0, 10.0)
@@ -46,7 +53,8 @@ class ParameterAdvice(BaseModel):
     r_min_px, r_max_px : float
         ``ratio_0.02·D ≤ r ≤ ratio_0.5·D``, px.
     R_min_px_exclusive, R_max_px : float
-        ``r < R ≤ ratio_0.98·D``: R must exceed the chosen r (at least ``r_min_px``), px.
+        ``r < R ≤ ratio_0.98·D``: R must exceed the chosen r (at least ``r_min_px``), px;
+        ``R_max_px ≤ half_diagonal_px`` always.
     K_open_interval : tuple of float
         ``0 < K < 10``.
     v_max_min_m_s : float
@@ -99,7 +107,7 @@ def recommend_parameters(
         Seed 001's Table I (:func:`scopepilot.clinical.table1.seed_table`) or a table
         written by ``scopepilot stats``.
     width, height : int
-        Image size, px; positive.
+        Image size, px; whole numbers from 1 to :data:`MAX_IMAGE_PX`.
     case : str, optional
         Case name or key (``cumulative``, ``1``..``4``); default the cumulative case.
     instrument : str, optional
@@ -114,13 +122,13 @@ def recommend_parameters(
     Raises
     ------
     TableError
-        Non-positive size, unknown case or instrument (valid choices listed), a row
-        without ratio line, or a ratio row whose percentiles are not ordered.
+        A size out of range, unknown case or instrument (valid choices listed), a row
+        without ratio line, a ratio row whose percentiles are not ordered or leave [0, 1].
     """
     for name, value in (("width", width), ("height", height)):
-        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-            raise TableError(f"--{name}: image {name} must be a positive integer number of pixels, "
-                             f"got {value!r}")
+        if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_IMAGE_PX:
+            raise TableError(f"--{name}: image {name} must be a positive integer number of pixels "
+                             f"(1 to {MAX_IMAGE_PX}), got {value!r}")
     if ratio_50 not in ("percentile", "mean"):
         raise TableError(f"--ratio-50: must be 'percentile' or 'mean', got {ratio_50!r}")
     case_name = table.resolve_case(case)
@@ -134,6 +142,12 @@ def recommend_parameters(
         raise TableError(
             f"table {table.source}: row {case_name!r}/{inst_name!r} has ratio_0.02={row.p2}, "
             f"ratio_0.5={r50}, ratio_0.98={row.p98}, not ordered; fix the table's ratio row"
+        )
+    if row.p98 > 1.0:  # p2 <= p50 <= p98 and p2 >= 0 are checked above and by the table reader
+        raise TableError(
+            f"table {table.source}: row {case_name!r}/{inst_name!r} has ratio_0.98={row.p98}, beyond 1 "
+            "(the half diagonal): its tips lie outside the image, so its radii would too; "
+            "recompute the table with `scopepilot stats` (it leaves such tips out) or fix the row"
         )
     d = half_diagonal(width, height)
     notes = [

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from scopepilot.clinical.statistics import CASES, PooledTips, case_mask  # noqa: E402
+from scopepilot.outputs import atomic_path  # noqa: E402
 
 CASE_SLUGS = {None: "cumulative", 1: "1-instrument", 2: "2-instruments",
               3: "3-instruments", 4: "4-instruments"}
@@ -68,8 +69,7 @@ def _heatmap(u: np.ndarray, v: np.ndarray, width: int, height: int, title: str, 
     ax.legend(loc="upper right", fontsize=8)
     fig.colorbar(im, ax=ax, label="tips per bin")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -83,6 +83,14 @@ def _histogram(d_px: np.ndarray, ratio: np.ndarray, px_axis: bool, title: str, p
     ax.set(xlabel=label, ylabel="tips", title=title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
     return path
+
+
+def _save(fig, path: Path) -> None:
+    """Write ``fig`` as PNG whole or not at all (an interrupted run leaves no half image)."""
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
+    finally:
+        plt.close(fig)

@@ -12,12 +12,16 @@ tables in the same format, with an extra ``n`` column (number of tips in the row
 from __future__ import annotations
 
 import csv
+import io
 import math
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, field_validator
+
+from scopepilot.clinical.records import MAX_IMAGE_PX
+from scopepilot.outputs import atomic_path
 
 STAT_COLUMNS = ("p2", "p25", "p50", "p75", "p98", "mean")
 """The six statistics, in Table I's column order."""
@@ -170,9 +174,53 @@ def _parse_float(text: str, where: str, column: str) -> float:
         raise TableError(f"{where}: column {column!r} must be a number, got {text!r}") from None
     if math.isnan(value):
         return value  # a stats table writes NaN-free rows, but an empty class may be NaN
-    if value < 0:
-        raise TableError(f"{where}: column {column!r} is a distance and must be ≥ 0, got {value}")
+    if math.isinf(value) or value < 0:
+        raise TableError(f"{where}: column {column!r} is a distance and must be ≥ 0 and finite, "
+                         f"got {value}")
     return value
+
+
+def _parse_count(text: str, where: str) -> int | None:
+    """The optional ``n`` column: a whole number ≥ 0, or empty."""
+    text = (text or "").strip()
+    if not text:
+        return None
+    if not (text.isascii() and text.isdigit()):
+        raise TableError(f"{where}: column 'n' must be a whole number of tips ≥ 0 or empty, got {text!r}")
+    return int(text)
+
+
+def _size_comment(line: str, path: Path) -> dict[str, int]:
+    """``# width=W,height=H`` → ``{"width": W, "height": H}`` (other comments: {})."""
+    meta = dict(kv.split("=", 1) for kv in line[1:].strip().split(",") if "=" in kv)
+    size = {}
+    for key in ("width", "height"):
+        if key in meta:
+            value = meta[key].strip()
+            if not (value.isascii() and value.isdigit()) or not 1 <= int(value) <= MAX_IMAGE_PX:
+                raise TableError(f"table {path}: comment '# width=…,height=…' has {key}={value!r}; it "
+                                 f"must be a whole number of pixels (1 to {MAX_IMAGE_PX}): fix or delete the line")
+            size[key] = int(value)
+    return size
+
+
+def _table_lines(path: Path) -> tuple[list[str], dict[str, int]]:
+    """The data lines of a table file and the size its comment gives; TableError when unreadable."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise TableError(f"--table: {path} is not a text CSV (it holds non-UTF-8 bytes); pass the "
+                         "table.csv that `scopepilot stats` wrote") from None
+    except OSError as e:
+        raise TableError(f"--table: {path} cannot be read ({e.strerror}); check its permissions") from None
+    size: dict[str, int] = {}
+    lines = []
+    for line in io.StringIO(text, newline=""):
+        if line.startswith("#"):
+            size.update(_size_comment(line, path))
+        elif line.strip():
+            lines.append(line)
+    return lines, size
 
 
 def read_table(path: str | Path) -> StatsTable:
@@ -197,18 +245,19 @@ def read_table(path: str | Path) -> StatsTable:
     """
     path = Path(path)
     if not path.is_file():
-        raise TableError(f"--table: file {str(path)!r} does not exist; pass a CSV written by "
+        what = "is a folder, not a file" if path.is_dir() else "does not exist"
+        raise TableError(f"--table: {str(path)!r} {what}; pass a CSV written by "
                          "`scopepilot stats` (its table.csv) or leave --table out for seed 001's Table I")
-    width = height = None
-    lines = []
-    with path.open(newline="", encoding="utf-8") as f:
-        for line in f:
-            if line.startswith("#"):
-                meta = dict(kv.split("=", 1) for kv in line[1:].strip().split(",") if "=" in kv)
-                width = int(meta["width"]) if "width" in meta else width
-                height = int(meta["height"]) if "height" in meta else height
-            elif line.strip():
-                lines.append(line)
+    lines, size = _table_lines(path)
+    try:
+        return _parse_rows(lines, path, size)
+    except csv.Error as e:  # e.g. a NUL byte
+        raise TableError(f"table {path}: not a readable CSV ({e}); pass the table.csv that "
+                         "`scopepilot stats` wrote") from None
+
+
+def _parse_rows(lines: list[str], path: Path, size: dict[str, int]) -> StatsTable:
+    """The rows of a table file's data lines."""
     reader = csv.DictReader(lines)
     header = reader.fieldnames or []
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
@@ -225,15 +274,14 @@ def read_table(path: str | Path) -> StatsTable:
             raise TableError(f"{where}: column 'statistic' must be 'px' or 'ratio', got {kind!r}")
         if not (rec["case"] or "").strip() or not (rec["instrument"] or "").strip():
             raise TableError(f"{where}: columns 'case' and 'instrument' must not be empty")
-        n_text = (rec.get("n") or "").strip()
         rows.append(TableRow(
             case=rec["case"], instrument=rec["instrument"], statistic=kind,
-            n=int(n_text) if n_text else None,
+            n=_parse_count(rec.get("n"), where),
             **{c: _parse_float(rec[c], where, c) for c in STAT_COLUMNS},
         ))
     if not rows:
         raise TableError(f"table {path}: no data rows")
-    return StatsTable(rows=rows, source=str(path), width=width, height=height)
+    return StatsTable(rows=rows, source=str(path), width=size.get("width"), height=size.get("height"))
 
 
 def seed_table() -> StatsTable:
@@ -256,9 +304,8 @@ def _fmt(value: float, digits: int) -> str:
 
 
 def write_table_csv(table: StatsTable, path: str | Path) -> None:
-    """Write ``table`` as CSV (px rows 2 decimals, ratio rows 4; ``n`` column; size comment)."""
-    path = Path(path)
-    with path.open("w", newline="", encoding="utf-8") as f:
+    """Write ``table`` as CSV (px rows 2 decimals, ratio rows 4; ``n`` column; size comment), atomically."""
+    with atomic_path(Path(path)) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
         if table.width and table.height:
             f.write(f"# width={table.width},height={table.height}\n")
         w = csv.writer(f, lineterminator="\n")

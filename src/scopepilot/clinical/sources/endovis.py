@@ -13,15 +13,20 @@ Choices (documented in docs/clinical.md):
   annotation without ``id`` is counted too (``annotations_without_id``).
 - Two HeadPoints with the same id in one frame (a labelling slip that occurs in the
   training set) are both kept, and the frame is reported (``frames_with_duplicate_id``).
+- A HeadPoint at NaN/inf is a corrupt file: an error naming the file, frame and field,
+  raised when the units are made (before any work). A HeadPoint outside the 720×576
+  image leaves its frame out of the count (see :mod:`scopepilot.clinical.records`). A
+  HeadPoint without numeric x/y is skipped and counted (``headpoints_without_xy``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from scopepilot.clinical.records import TipRecords
-from scopepilot.clinical.sources.base import Progress, SourceError, Unit, frame_number
+from scopepilot.clinical.sources.base import Progress, SourceError, Unit, frame_number, read_text
 
 WIDTH, HEIGHT = 720, 576
 """EndoVis'15 frame size, px."""
@@ -43,16 +48,44 @@ def discover(source: Path, width: int | None, height: int | None) -> list[Unit]:
 
 
 def _load(path: str) -> list:
+    """The list of frames of a label file; :class:`SourceError` for anything else."""
+    text = read_text(Path(path), "EndoVis label file")
     try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise SourceError(f"EndoVis label file {path}: not valid JSON ({e}); "
+                          "pass the train*_labels.json files unchanged") from None
+    except RecursionError:  # absurdly deep nesting: no label file looks like this
+        raise SourceError(f"EndoVis label file {path}: JSON nested too deeply to be a label file; "
                           "pass the train*_labels.json files unchanged") from None
     if not isinstance(data, list):
         raise SourceError(f"EndoVis label file {path}: expected a JSON list of frames, "
                           f"got {type(data).__name__}")
+    for i, entry in enumerate(data):
+        _check_frame(entry, path, i)
     return data
+
+
+def _check_frame(entry, path: str, index: int) -> None:
+    """A frame's annotations must be a list, and no HeadPoint may sit at NaN/inf."""
+    annotations = entry.get("annotations") if isinstance(entry, dict) else None
+    where = f"EndoVis label file {path}, frame {index}"
+    if annotations is not None and not isinstance(annotations, list):
+        raise SourceError(f"{where}: 'annotations' must be a list, got {type(annotations).__name__}")
+    for a in annotations or ():
+        xy = _xy(a) if isinstance(a, dict) and a.get("class") == TIP_CLASS else None
+        if xy is not None and not all(map(math.isfinite, xy)):
+            raise SourceError(f"{where} ({entry.get('filename', '?')}): HeadPoint {a.get('id', '')!s} has "
+                              f"x={xy[0]}, y={xy[1]}; a tip position must be a finite number of pixels: "
+                              "fix or delete that annotation")
+
+
+def _xy(annotation: dict) -> tuple[float, float] | None:
+    """The annotation's ``(x, y)`` px, or None when either is missing or not a number."""
+    try:
+        return float(annotation["x"]), float(annotation["y"])
+    except (KeyError, TypeError, ValueError, OverflowError):  # overflow: a 400-digit integer
+        return None
 
 
 def count_frames(unit: Unit) -> int:
@@ -84,11 +117,11 @@ def read(unit: Unit, progress: Progress) -> TipRecords:
                 notes["annotations_without_id"] += 1
             if a.get("class") != TIP_CLASS:
                 continue
-            try:
-                x, y = float(a["x"]), float(a["y"])
-            except (KeyError, TypeError, ValueError):
+            xy = _xy(a)
+            if xy is None:
                 notes["headpoints_without_xy"] += 1
                 continue
+            x, y = xy
             if not tool:
                 notes["headpoints_without_id"] += 1
                 name = UNKNOWN

@@ -5,6 +5,10 @@ The detector comes from a *factory*: a picklable callable returning an object wi
 ``.class_name``). Each worker calls the factory once, so detectors are never pickled.
 The default factory loads ``scopepilot.vision.load_detector`` lazily. A factory may
 define ``cache_key()`` so that cached results are redone when the detector changes.
+
+A video whose container declares more frames than can be decoded (truncated or corrupt,
+the rule ``scopepilot track`` applies) gives the frames decoded, marked partial
+(:attr:`TipRecords.partial`): ``stats`` reports it and the cache keeps the mark.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from pathlib import Path
 import cv2
 
 from scopepilot.clinical.records import TipRecords
-from scopepilot.clinical.sources.base import Progress, SourceError, Unit
+from scopepilot.clinical.sources.base import Progress, SourceError, Unit, file_identity
 
 VIDEO_EXTS = (".avi", ".mp4", ".mov", ".mkv", ".mpg", ".mpeg", ".m4v", ".wmv")
 PROGRESS_EVERY = 10
@@ -26,7 +30,7 @@ class DetectorUnavailable(SourceError):
 
 
 class DefaultDetectorFactory:
-    """Builds ``scopepilot.vision.load_detector(model_path)`` inside the worker.
+    """Builds ``scopepilot.vision.load_detector(model_path, conf, iou, agnostic)`` inside the worker.
 
     Parameters
     ----------
@@ -34,18 +38,38 @@ class DefaultDetectorFactory:
         Detector model file; None for the package's default model.
     threads : int
         ONNX Runtime threads per worker. One by default: the engine already runs one
-        worker per core, and more threads than cores slow every worker down.
+        worker per core, and more threads than cores slow every worker down. Not part
+        of the cache key: it changes the speed, not the detections.
+    conf, iou : float
+        Confidence and NMS IoU thresholds (``load_detector``'s defaults).
+    agnostic : bool
+        Class-agnostic NMS (``load_detector``'s default).
     """
 
-    def __init__(self, model_path: str | None = None, threads: int = 1) -> None:
+    def __init__(self, model_path: str | None = None, threads: int = 1, conf: float = 0.25,
+                 iou: float = 0.7, agnostic: bool = True) -> None:
         self.model_path = model_path
         self.threads = threads
+        self.conf, self.iou, self.agnostic = conf, iou, agnostic
+        self._key: str | None = None
 
     def cache_key(self) -> str:
-        if self.model_path and Path(self.model_path).is_file():
-            st = Path(self.model_path).stat()
-            return f"default:{self.model_path}:{st.st_size}:{st.st_mtime_ns}"
-        return f"default:{self.model_path}"
+        """The model file's content and every setting that changes the detections."""
+        if self._key is None:  # hashing the model once per run, not once per video
+            self._key = (f"model={self._model_identity()}|conf={self.conf}|iou={self.iou}|"
+                         f"agnostic={self.agnostic}|onnxruntime={_onnxruntime_version()}")
+        return self._key
+
+    def _model_identity(self) -> str:
+        path = self.model_path
+        if path is None:
+            try:
+                from scopepilot.vision import SHIPPED_MODEL
+            except ImportError:
+                return "default:unavailable"
+            path = SHIPPED_MODEL
+        p = Path(path)
+        return f"{p.name}:{file_identity(p)}" if p.is_file() else f"missing:{p}"
 
     def __call__(self):
         try:
@@ -55,10 +79,20 @@ class DefaultDetectorFactory:
                 "video SOURCE needs the tip detector, but scopepilot.vision.load_detector "
                 f"cannot be imported ({e}); install scopepilot with its vision package, or "
                 "run `stats` on labels (EndoVis JSON, YOLO folder, track CSV) instead") from None
-        return load_detector(model_path=self.model_path, threads=self.threads)
+        return load_detector(model_path=self.model_path, conf=self.conf, iou=self.iou,
+                             threads=self.threads, agnostic=self.agnostic)
 
     def __repr__(self) -> str:
-        return f"DefaultDetectorFactory({self.model_path!r}, threads={self.threads})"
+        return (f"DefaultDetectorFactory({self.model_path!r}, threads={self.threads}, conf={self.conf}, "
+                f"iou={self.iou}, agnostic={self.agnostic})")
+
+
+def _onnxruntime_version() -> str:
+    try:
+        import onnxruntime
+    except ImportError:
+        return "none"
+    return onnxruntime.__version__
 
 
 def is_video(path: Path) -> bool:
@@ -86,31 +120,24 @@ def discover(source: Path, detector_factory) -> list[Unit]:
 
 
 def read(unit: Unit, progress: Progress) -> TipRecords:
-    """Detect tips in every frame of one video."""
+    """Detect tips in every frame of one video; a truncated video is marked partial."""
     detector = unit.detector_factory()
     cap = cv2.VideoCapture(unit.path)
     if not cap.isOpened():
         raise SourceError(f"video {unit.path}: cannot be opened by OpenCV; convert it (e.g. to MP4 "
                           "or MJPG AVI)")
-    width = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
-    height = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    declared = max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
+    size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
     classes: list[str] = []
     frames = []
     pending = 0
     try:
-        index = 0
         while True:
             ok, image = cap.read()
             if not ok:
                 break
-            tips = []
-            for det in detector.detect(image):
-                name = str(det.class_name)
-                if name not in classes:
-                    classes.append(name)
-                tips.append((float(det.u), float(det.v), classes.index(name)))
-            frames.append((index, tips))
-            index += 1
+            size = (image.shape[1], image.shape[0])  # the decoded frame, not the header, is the truth
+            frames.append((len(frames), _tips(detector, image, classes)))
             pending += 1
             if pending >= PROGRESS_EVERY:
                 progress(pending)
@@ -119,4 +146,24 @@ def read(unit: Unit, progress: Progress) -> TipRecords:
         cap.release()
         if pending:
             progress(pending)
-    return TipRecords.from_frames(unit.name, width, height, classes, frames)
+    return TipRecords.from_frames(unit.name, *size, classes, frames,
+                                  partial=truncation(len(frames), declared))
+
+
+def _tips(detector, image, classes: list[str]) -> list[tuple[float, float, int]]:
+    """The detections of one frame as ``(u, v, class_index)``, growing ``classes`` as names appear."""
+    tips = []
+    for det in detector.detect(image):
+        name = str(det.class_name)
+        if name not in classes:
+            classes.append(name)
+        tips.append((float(det.u), float(det.v), classes.index(name)))
+    return tips
+
+
+def truncation(decoded: int, declared: int) -> str:
+    """Why a video with ``decoded`` of ``declared`` frames is partial ('' when it is complete)."""
+    if declared and decoded < declared:
+        return (f"truncated or corrupt: decoded {decoded} of the {declared} frames its container "
+                f"declares; the other {declared - decoded} are not counted")
+    return ""
