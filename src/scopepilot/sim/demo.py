@@ -20,8 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from scopepilot.outputs import atomic_write_text
 from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult
-from scopepilot.sim.output import write_run
+from scopepilot.sim.output import FIGURES, RUN_FILES, RunVideos, clear_outputs, write_run
 from scopepilot.sim.scenario import Scenario
 
 #: metrics shown side by side: (key, label, format)
@@ -51,20 +52,48 @@ VISION_METRICS = (
 
 @dataclass(frozen=True)
 class DemoResult:
+    """The two runs and what was written. ``vision`` and ``report`` are None when an interrupt
+    stopped the geometric run (the vision run then never started)."""
+
     geometric: SimulationResult
-    vision: SimulationResult
-    report: Path
+    vision: SimulationResult | None
+    report: Path | None
     videos: list[Path]
 
     @property
+    def runs(self) -> list[tuple[str, SimulationResult]]:
+        return [(name, r) for name, r in (("geometric", self.geometric), ("vision", self.vision)) if r is not None]
+
+    @property
+    def interrupted(self) -> bool:
+        return any(r.metrics.get("status") == "interrupted" for _, r in self.runs)
+
+    @property
     def failed(self) -> bool:
-        return bool(self.geometric.error or self.vision.error)
+        return any(r.metrics.get("status") == "failed" for _, r in self.runs)
+
+
+#: what the demo writes at the top of its folder; each run folder holds :data:`~scopepilot.sim.output.RUN_FILES`
+DEMO_FILES = ("report.html",)
+
+
+def clear_demo(out: Path) -> None:
+    """Remove what an earlier demo wrote into ``out`` (its page and both run folders' files), nothing else."""
+    clear_outputs(out, DEMO_FILES)
+    for name in ("geometric", "vision"):
+        if (out / name).is_dir():
+            clear_outputs(out / name, RUN_FILES)
 
 
 def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, model: str | Path | None = None,
              camera_rate: float = 30.0, latency: float = 0.05, hold: float = 0.3,
              progress: Callable[[str, int, int], None] | None = None) -> DemoResult:
     """Run ``scenario`` on geometric truth and through the rendered view; write both and the page.
+
+    What an earlier demo wrote into ``out`` is removed first (:func:`clear_demo`). An
+    interrupt (Ctrl-C, or SIGTERM under :func:`scopepilot.outputs.sigterm_as_interrupt`)
+    stops the run it hits; what was computed is written, marked ``interrupted``, and a stop
+    during the geometric run skips the vision run and the page.
 
     Parameters
     ----------
@@ -80,7 +109,6 @@ def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, mode
     ValueError, RuntimeError
         For a bad vision configuration or a model that cannot be loaded (before anything runs).
     """
-    from scopepilot.render.annotate import EndoscopeRecorder
     from scopepilot.sim.vision_loop import VisionLoopConfig, VisionLoopSimulator, make_perception
     from scopepilot.vision.tip_tracks import TipTrackConfig
 
@@ -90,23 +118,31 @@ def run_demo(scenario: Scenario, out: str | Path, robot: str | None = None, mode
                                   config=VisionLoopConfig(camera_rate=camera_rate, latency=latency,
                                                           tracks=TipTrackConfig(hold_s=hold)))
     prof = vis_sim.params.tracking.profile
-    recorder = EndoscopeRecorder(vis_sim.camera, prof.r_px, prof.R_px,
-                                 [out / "vision" / "endoscope.mp4", out / "vision" / "endoscope.webm"], camera_rate)
-    vis_sim.frame_hook = recorder
+    videos = RunVideos(out / "vision", vis_sim.camera, prof.r_px, prof.R_px, camera_rate)
+    vis_sim.frame_hook = videos.recorder
 
     def report(name):
         return None if progress is None else (lambda done, total: progress(name, done, total))
 
+    clear_demo(out)
     geometric = geo_sim.run(progress=report("geometric"))
     write_run(geometric, out / "geometric")
+    if geometric.metrics.get("status") == "interrupted":
+        return DemoResult(geometric, None, None, [])
     try:
         vision = vis_sim.run(progress=report("vision"))
     finally:
-        recorder.close()
+        written = videos.close()
     write_run(vision, out / "vision")
     page = out / "report.html"
-    page.write_text(demo_html(geometric, vision, video="vision/endoscope.webm", video_mp4="vision/endoscope.mp4"))
-    return DemoResult(geometric, vision, page, recorder.paths)
+    atomic_write_text(page, demo_html(geometric, vision, video="vision/endoscope.webm" if written else None,
+                                      video_mp4="vision/endoscope.mp4", figures=_figures_of(out)))
+    return DemoResult(geometric, vision, page, written)
+
+
+def _figures_of(out: Path) -> list[str]:
+    """The figure names both runs wrote (a run stopped before its first step has none)."""
+    return [name for name in FIGURES if (out / "geometric" / name).exists() and (out / "vision" / name).exists()]
 
 
 def _fmt(value, fmt: str) -> str:
@@ -115,21 +151,41 @@ def _fmt(value, fmt: str) -> str:
     return fmt.format(value)
 
 
-def demo_html(geometric: SimulationResult, vision: SimulationResult, video: str, video_mp4: str) -> str:
-    """The one-page report: video, metrics of both runs side by side, figures (paths relative to the page)."""
+def _status_html(name: str, result: SimulationResult) -> str:
+    status = result.metrics.get("status", "ok")
+    if status == "ok":
+        return ""
+    what = "interrupted" if status == "interrupted" else "failed"
+    return (f"<p style='color:#b00'><b>{name} run {what}:</b> {html.escape(str(result.error))} "
+            f"({result.metrics.get('steps', 0)} steps computed)</p>")
+
+
+def _video_html(video: str | None, video_mp4: str) -> str:
+    if video is None:
+        return "<p>No frame was rendered.</p>"
+    return f"""<video src="{html.escape(video)}" controls loop muted autoplay style="max-width:100%"></video>
+<p><small>Grey circle: r; orange: R; cyan boxes: detections; green crosses: Algorithm B tips; white rings:
+true tips; yellow dot: tracking point; magenta arrow: the lateral command. Also as
+<a href="{html.escape(video_mp4)}">MP4</a>.</small></p>"""
+
+
+def demo_html(geometric: SimulationResult, vision: SimulationResult, video: str | None, video_mp4: str,
+              figures: tuple[str, ...] | list[str] = FIGURES) -> str:
+    """The one-page report: video, metrics of both runs side by side, figures (paths relative to the page).
+
+    ``video`` is None when no frame was rendered; ``figures`` are the figure names both runs wrote.
+    """
     g, v = geometric.metrics, vision.metrics
     sc = vision.scenario
     rows = "".join(f"<tr><th>{html.escape(label)}</th><td>{_fmt(g.get(k), f)}</td><td>{_fmt(v.get(k), f)}</td></tr>"
                    for k, label, f in SHARED_METRICS)
     rows += "".join(f"<tr><th>{html.escape(label)}</th><td>—</td><td>{_fmt(v.get(k), f)}</td></tr>"
                     for k, label, f in VISION_METRICS)
-    errors = "".join(f"<p style='color:#b00'><b>{name} run failed:</b> {html.escape(r.error)}</p>"
-                     for name, r in (("geometric", geometric), ("vision", vision)) if r.error)
+    errors = "".join(_status_html(name, r) for name, r in (("geometric", geometric), ("vision", vision)))
     warnings = [f"{name}: {w}" for name, r in (("geometric", geometric), ("vision", vision)) for w in r.warnings]
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in warnings) or "<li>none</li>"
     figs = "".join(
-        f"<tr><td><img src='geometric/{name}'></td><td><img src='vision/{name}'></td></tr>"
-        for name in ("pixel_distance.png", "image_paths.png", "lens_path_3d.png", "joints.png"))
+        f"<tr><td><img src='geometric/{name}'></td><td><img src='vision/{name}'></td></tr>" for name in figures)
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>scopepilot demo: {html.escape(sc.name)}</title>
 <style>body{{font-family:sans-serif;max-width:1300px;margin:auto}}table{{border-collapse:collapse}}
 th,td{{border:1px solid #ccc;padding:2px 8px;text-align:left;vertical-align:top}}img{{max-width:100%}}
@@ -142,10 +198,7 @@ at {_fmt(v.get("camera_rate_hz"), "{:.0f}")} Hz, the shipped detector and Algori
 {_fmt(v.get("perception_latency_ms"), "{:.0f}")} ms of latency; the lens holds still when nothing is
 detected. Tracking metrics use the true tips in both runs.</p>{errors}
 <h2>The endoscope view (vision run)</h2>
-<video src="{html.escape(video)}" controls loop muted autoplay style="max-width:100%"></video>
-<p><small>Grey circle: r; orange: R; cyan boxes: detections; green crosses: Algorithm B tips; white rings:
-true tips; yellow dot: tracking point; magenta arrow: the lateral command. Also as
-<a href="{html.escape(video_mp4)}">MP4</a>.</small></p>
+{_video_html(video, video_mp4)}
 <h2>Metrics</h2><table><tr><th></th><th>geometric truth</th><th>vision</th></tr>{rows}</table>
 <h2>Warnings</h2><ul>{warn}</ul>
 <h2>Figures</h2><table class="figs"><tr><th>geometric truth</th><th>vision</th></tr>{figs}</table>

@@ -10,11 +10,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from scopepilot.outputs import atomic_path  # noqa: E402
+
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Save ``fig`` as ``path`` whole or not at all (temporary file + rename), and free it."""
+    path = Path(path)
+    try:
+        fig.tight_layout()
+        # the temporary name ends in .part: the format must be given, not guessed from it
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path
 
 

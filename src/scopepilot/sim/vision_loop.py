@@ -146,6 +146,7 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         render_s: list[float] = []
         hook_s = 0.0  # the recorder (annotated video): output, not part of the loop's real-time budget
         error = None
+        interrupted = False
         done = 0
         every = max(1, n // 100)
         rng = np.random.default_rng(0)
@@ -215,10 +216,23 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                     done = k + 1
                     if progress is not None and (done % every == 0 or done == n):
                         progress(done, n)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM under sigterm_as_interrupt: keep the steps done
+            interrupted = True
+            error = f"interrupted ({exc or 'Ctrl-C'}) at t = {done * dt:.3f} s"
         except Exception as exc:  # keep what was computed; the caller writes it and reports
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
         wall = time.perf_counter() - wall0 - hook_s
-        return self._result(ts, causes, done, wall, error, extra_metrics={
+        result = self._result(ts, causes, done, wall, error, extra_metrics=self._vision_metrics(
+            ts, done, hook_s, frames, evaluated, visible_true, matched_errors, centroid_errors, compute_s, render_s))
+        if interrupted:  # _result tells ok from failed only; a run stopped by the user is neither
+            result.metrics["status"] = "interrupted"
+        return result
+
+    def _vision_metrics(self, ts, done, hook_s, frames, evaluated, visible_true, matched_errors, centroid_errors,
+                        compute_s, render_s) -> dict:
+        """The metrics only a vision run has: perception scored against the rendered truth, timings (ms)."""
+        vc = self.vision
+        return {
             "recorder_s": hook_s,
             "perception": getattr(self.perception, "name", type(self.perception).__name__),
             "camera_rate_hz": vc.camera_rate,
@@ -235,4 +249,4 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             # of the tips the controller saw, the share that were held, not found
             "tips_held_fraction": float(np.sum(ts["tips_held"][:done]))
                                   / max(1, int(np.sum(ts["tips_held"][:done] + ts["detections"][:done]))),
-        })
+        }
