@@ -2,6 +2,7 @@
 
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +59,11 @@ def test_a_finished_output_has_the_usual_mode(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.yaml").stat().st_mode) == 0o644
+
+
+def test_a_folder_no_file_can_be_created_in_is_refused_even_for_root():
+    # /proc accepts no new file whatever the permission bits say (root passes os.access)
+    with pytest.raises(OutputError, match="--out: cannot write into /proc"):
+        check_output_file(Path("/proc/x.mp4"), "--out")
+    with pytest.raises(OutputError, match="cannot write into /proc"):
+        check_output_dir(Path("/proc/run"), "--out")

@@ -48,8 +48,17 @@ def _writable_parent(path: Path, option: str) -> None:
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"{option}: {path} lies under {parent}, which is a file, not a folder; choose another path")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"{option}: cannot write into {parent} (permission denied); choose a writable folder")
+    _probe(parent, option)
+
+
+def _probe(folder: Path, option: str) -> None:
+    """Create and remove a file in ``folder``: permission bits alone do not tell (root, /proc, a read-only mount)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".scopepilot-probe.", dir=folder)
+    except OSError as err:
+        raise OutputError(f"{option}: cannot write into {folder} ({err.strerror or err}); choose a writable folder") from None
+    os.close(fd)
+    os.unlink(name)
 
 
 def check_output_file(path: Path, option: str, inputs: Iterable[Path] = ()) -> Path:
@@ -82,7 +91,10 @@ def check_output_dir(path: Path, option: str, inputs: Iterable[Path] = ()) -> Pa
         raise OutputError(f"{option}: {path} is a file, not a folder; choose a folder path")
     if path.exists() and not os.access(path, os.W_OK | os.X_OK):
         raise OutputError(f"{option}: cannot write into {path} (permission denied); choose a writable folder")
-    _writable_parent(path, option)
+    if path.is_dir():
+        _probe(path, option)
+    else:
+        _writable_parent(path, option)
     return path
 
 

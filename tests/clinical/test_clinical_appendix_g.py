@@ -147,3 +147,15 @@ def test_advice_never_leaves_the_image():
         assert a.R_max_px <= a.half_diagonal_px
     with pytest.raises(TableError, match="1 to 65535"):
         recommend_parameters(t, 65536, 576)
+
+
+@pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
+def test_tips_at_one_distance_give_no_advice(tmp_path, ratio):
+    # every tip at the centre (0), on one circle, or in the corners (1): no r < R fits, so no advice
+    from clinical_cli import assert_one_line_error
+
+    table = tmp_path / "t.csv"
+    row = ",".join([f"{ratio}"] * 6)
+    table.write_text(f"case,instrument,statistic,p2,p25,p50,p75,p98,mean\nA,Total,ratio,{row}\n")
+    res = runner.invoke(app, ["params", "--width", "720", "--height", "576", "--table", str(table)])
+    assert_one_line_error(res, "has no spread", "ranges are empty")

@@ -90,3 +90,15 @@ def test_report_json_counts_the_left_out_tips(tmp_path):
     run_stats(labels, tmp_path / "run", config=EngineConfig(workers=1), figures=False)
     saved = json.loads((tmp_path / "run" / "report.json").read_text())
     assert saved["notes"]["tips_outside_image"] == 1 and "seq.json" in saved["excluded"]
+
+
+@pytest.mark.parametrize("where", [(360.0, 288.0), (0.0, 0.0)])
+def test_tips_all_at_one_distance_give_a_table_and_no_advice(tmp_path, where):
+    # all at the centre gave "0.0 <= r <= 0.0 px"; all in a corner "461 <= r <= 461, r < R <= 461"
+    labels = write_endovis(tmp_path / "seq.json", [[("tool1", *where)]] * 6)
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["stats", str(labels), "--out", str(out), "--workers", "1", "--no-figures"])
+    assert res.exit_code == 0, res.output
+    assert "Appendix G for" not in res.stdout and "no Appendix G advice" in res.output and "no spread" in res.output
+    assert (out / "table.csv").is_file() and not (out / "params.txt").exists()
+    assert "no spread" in json.loads((out / "report.json").read_text())["no_advice"]

@@ -120,7 +120,7 @@ def test_sigterm_during_a_vision_run_writes_its_steps_and_a_finished_video(tmp_p
     out = tmp_path / "vis"
     rc, _, stderr = _terminate_while_stepping(
         ["simulate", "--scenario", "IV-D", "--vision", "--perception", "mask", "--duration", "600",
-         "--no-figures", "--out", str(out)], out, stepping_s=8.0)
+         "--no-figures", "--out", str(out)], out, stepping_s=12.0)  # MuJoCo and the first frames take seconds
     assert rc == 130, stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "interrupted" and m["steps"] > 0 and m["frames_rendered"] > 0
@@ -130,7 +130,8 @@ def test_sigterm_during_a_vision_run_writes_its_steps_and_a_finished_video(tmp_p
     frames = 0
     while cap.read()[0]:
         frames += 1
-    assert frames == m["frames_rendered"]
+    # the signal may land between writing a frame and counting it: one frame either way
+    assert abs(frames - m["frames_rendered"]) <= 1 and frames > 0
     assert (out / "endoscope.webm").stat().st_size > 0 and _leftovers(out) == []
 
 
@@ -224,6 +225,30 @@ def test_a_reused_out_holds_only_this_runs_files_and_keeps_the_users(tmp_path):
     assert [n for n in (*FIGURES, *VIDEOS) if (out / n).exists()] == []
     assert _leftovers(out) == [] and (out / "notes.txt").read_text() == "mine"
     assert "pixel_distance.png" not in (out / "report.html").read_text()
+
+
+def test_one_scenario_after_all_and_all_after_one_leave_no_results_of_the_other(tmp_path):
+    out = tmp_path / "mix"
+    assert runner.invoke(app, ["simulate", "--scenario", "IV-C", "--duration", "0.1", "--out", str(out)]).exit_code == 0
+    res = runner.invoke(app, ["simulate", "--scenario", "all", "--duration", "0.1", "--no-figures", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert not (out / "metrics.json").exists() and not (out / "pixel_distance.png").exists()  # the single run's
+    assert (out / "IV-E" / "metrics.json").is_file()
+    (out / "IV-A" / "notes.txt").write_text("mine")
+    res = runner.invoke(app, ["simulate", "--scenario", "IV-C", "--duration", "0.1", "--no-figures", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert (out / "metrics.json").is_file() and not (out / "IV-E").exists()  # the `all` run's folders are gone
+    assert sorted(p.name for p in (out / "IV-A").iterdir()) == ["notes.txt"]  # ...but never a user's file
+
+
+def test_an_input_inside_out_under_a_name_the_run_writes_is_refused(tmp_path):
+    out = tmp_path / "sd"
+    assert runner.invoke(app, ["simulate", "--scenario", "IV-C", "--duration", "0.1", "--no-figures",
+                               "--out", str(out)]).exit_code == 0
+    kept = (out / "scenario.json").read_bytes()
+    res = runner.invoke(app, ["simulate", "-f", str(out / "scenario.json"), "--duration", "0.05", "--out", str(out)])
+    assert res.exit_code == 2 and "is an input, and the run writes scenario.json" in " ".join(res.output.split())
+    assert (out / "scenario.json").read_bytes() == kept
 
 
 # ---------------------------------------------------------------- 6. nothing to run is refused

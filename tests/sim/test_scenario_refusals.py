@@ -66,7 +66,7 @@ def test_a_lens_starting_inside_the_clearance_is_refused():
     assert "closer than safety.tissue_clearance (50.0 mm)" in _error(d)
 
 
-@pytest.mark.parametrize("field, value", [("tissue_clearance", 1.0), ("rcm_alarm", 0.5), ("rcm_tolerance", 0.01),
+@pytest.mark.parametrize("field, value", [("tissue_clearance", 1.0), ("tissue_clearance", 0.0), ("rcm_alarm", 0.5), ("rcm_tolerance", 0.01),
                                           ("lens_speed_max", 50.0), ("roll_rate_max", 100.0)])
 def test_absurd_safety_limits_are_refused(field, value):
     d = scenario_dict(safety={"insertion_min": 0.02, "insertion_max": 0.18, field: value})

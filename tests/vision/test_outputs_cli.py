@@ -107,7 +107,7 @@ def test_train_options_are_named_and_brackets_survive(tmp_path):
 
 
 @pytest.mark.parametrize("content, words", [
-    (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not UTF-8"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not a text file"),
     (b"train: [a\n", "not valid YAML"),
     (b"- a\n- b\n", "must be a YAML mapping"),
 ])

@@ -166,10 +166,12 @@ def test_speed_profile_options_are_named_without_pydantic_dumps(tmp_path, inputs
 
 
 @pytest.mark.parametrize("content, words", [
-    (b"perception: [a\n", "is not valid YAML"),
-    ("perception:\n  algorithm_b: {k_size: 5}\n".encode("utf-16"), "not UTF-8"),
-    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe\x00", "not UTF-8"),
-    (b"\x00\x01\x02", "is not valid YAML"),
+    (b"perception: [a\n", "not valid YAML at line 2"),
+    ("perception:\n  algorithm_b: {k_size: 5}\n".encode("utf-16"), "not a text file (binary or UTF-16)"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe\x00", "not a text file"),
+    (b"\x00\x01\x02", "not a text file"),
+    (b"tracks: {hold_s: 1, hold_s: 2}\n", "the key 'hold_s' is given twice"),
+    (b"caf\xe9: 1\n", "not UTF-8 text"),
     (b"- 1\n- 2\n", "must be a YAML mapping"),
     (b"percepton: {}\n", "unknown section(s) percepton"),
     (b"perception: 3\n", "perception:"),

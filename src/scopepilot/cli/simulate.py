@@ -78,8 +78,9 @@ def vision_config(camera_rate: float, latency: float, hold: float):
         fail(renamed(str(err), VISION_OPTIONS))
 
 
-def check_out(folders: list[Path], inputs: list[Path]) -> None:
-    """:func:`fail` unless every output folder can be written and none is, or lies in, an input."""
+def check_out(folders: list[Path], inputs: list[Path], names: tuple[str, ...] = ()) -> None:
+    """:func:`fail` unless every output folder can be written, none is or lies in an input, and no
+    input is a file the run writes or clears (``names`` in one of ``folders``)."""
     from scopepilot.outputs import OutputError, check_output_dir
 
     try:
@@ -87,12 +88,29 @@ def check_out(folders: list[Path], inputs: list[Path]) -> None:
             check_output_dir(folder, "--out", inputs=inputs)
     except OutputError as err:
         fail(str(err))
+    for inp in inputs:
+        for folder in dict.fromkeys(folders):
+            for name in names:
+                if (folder / name).resolve() == Path(inp).resolve():
+                    fail(f"--out: {inp} is an input, and the run writes {name} into {folder}: it would be "
+                         "overwritten. Choose another --out or move the input")
+
+
+def stale_folders(scenario: str, scenario_file: Optional[Path], out: Path) -> list[Path]:
+    """Where an earlier run into ``out`` of the other shape left results: ``out`` itself before
+    ``--scenario all`` (a single run wrote there), the per-scenario folders before a single run."""
+    from scopepilot.sim.scenario import BUILTIN_SCENARIOS
+
+    if scenario_file is None and scenario == "all":
+        return [out]
+    return [out / name for name in BUILTIN_SCENARIOS if (out / name).is_dir()]
 
 
 @contextlib.contextmanager
-def locked(folders: list[Path], names: tuple[str, ...]):
+def locked(folders: list[Path], names: tuple[str, ...], stale: list[Path] = ()):
     """Lock every folder for the block's life (a second run into one is refused) and clear the files
-    ``names`` an earlier run left there; SIGTERM inside the block is a :class:`KeyboardInterrupt`."""
+    ``names`` an earlier run left there and in the ``stale`` folders (removed when that empties them);
+    SIGTERM inside the block is a :class:`KeyboardInterrupt`."""
     from scopepilot.outputs import OutputError, OutputLock, sigterm_as_interrupt
     from scopepilot.sim.output import clear_outputs
 
@@ -102,6 +120,11 @@ def locked(folders: list[Path], names: tuple[str, ...]):
                 stack.enter_context(OutputLock(folder))
             for folder in dict.fromkeys(folders):
                 clear_outputs(folder, names)
+            for folder in stale:
+                if folder.is_dir():
+                    clear_outputs(folder, names)
+                    with contextlib.suppress(OSError):
+                        folder.rmdir()  # only when empty: a user's own file keeps it
         except (OutputError, OSError) as err:
             fail(str(err) if isinstance(err, OutputError) else f"--out: cannot prepare the folder: {err}")
         stack.enter_context(sigterm_as_interrupt())
@@ -288,10 +311,12 @@ def simulate(
     jobs = list(zip(scenarios, [o for _, o in jobs]))
     vcfg = vision_config(camera_rate, latency, hold) if vision else None
     folders = [o for _, o in jobs]
-    check_out([out, *folders], [p for p in (scenario_file, model) if p is not None])
+    inputs = [p for p in (scenario_file, model) if p is not None]
+    stale = [f for f in stale_folders(scenario, scenario_file, out) if f not in folders]
+    check_out([out, *folders, *stale], inputs, RUN_FILES)
     sims = _simulators(jobs, robot, controller, vision, perception, model, vcfg, video)
     try:
-        with locked(folders, RUN_FILES):
+        with locked(folders, RUN_FILES, stale):
             summary, status = _run_all(sims, figures)
     except KeyboardInterrupt:  # outside the loops (while writing): the files written are whole
         fail(f"interrupted while writing the results into {out}; files there are whole, but metrics.json "

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from scopepilot.cli.app import app
-from scopepilot.cli.errors import fail
+from scopepilot.cli.errors import fail, warn
 from scopepilot.cli.options import choice_parser, int_parser
 from scopepilot.cli.params import RATIO_50, pixels_option
 from scopepilot.clinical.records import MAX_IMAGE_PX
@@ -129,6 +129,8 @@ def stats(
         a = report.advice
         typer.echo(f"Appendix G for {a.width}x{a.height}: {a.r_min_px:.1f} <= r <= {a.r_max_px:.1f} px, "
                    f"r < R <= {a.R_max_px:.1f} px")
+    elif report.no_advice:
+        warn(f"no Appendix G advice: {report.no_advice}")
 
 
 def _run(source, out, kind, width, height, config, factory, ratio_50, figures, use_cache):

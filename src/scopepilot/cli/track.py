@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-import yaml
 from pydantic import ValidationError
 from rich.console import Console
 from rich.markup import escape
@@ -16,6 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail, finite_option, validation_message, warn
+from scopepilot.yaml_files import YamlFileError, load_yaml
 
 console = Console(stderr=True)
 
@@ -136,7 +136,7 @@ def _bounded_threads(threads: int | None) -> int:
     return threads
 
 
-def read_yaml_mapping(path: Path, where: str) -> dict:
+def read_yaml_mapping(path: Path, where: str, what: str = "config") -> dict:
     """A YAML file that must hold a mapping (empty file: ``{}``); any flaw is one :func:`fail` line.
 
     ``where`` starts every message (``"--config c.yaml"``). Missing, a folder, unreadable, not
@@ -145,15 +145,9 @@ def read_yaml_mapping(path: Path, where: str) -> dict:
     if not path.is_file():
         fail(f"{where}: file not found" if not path.exists() else f"{where}: is a folder, not a YAML file")
     try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        fail(f"{where}: cannot be read ({exc.strerror or exc})")
-    except UnicodeDecodeError:
-        fail(f"{where}: is not UTF-8 text (a binary file, or another encoding such as UTF-16); save it as UTF-8 YAML")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        fail(f"{where}: is not valid YAML: {_yaml_problem(exc)}")
+        data = load_yaml(path, what)
+    except YamlFileError as exc:  # its message starts with the path, which `where` names already
+        fail(f"{where}: {str(exc).removeprefix(f'{path}: ')}")
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -169,13 +163,6 @@ def _load_config(path: Path) -> dict:
     if unknown:
         fail(f"{where}: unknown section(s) {', '.join(unknown)}; the sections are {', '.join(CONFIG_SECTIONS)}")
     return data
-
-
-def _yaml_problem(exc: yaml.YAMLError) -> str:
-    """What PyYAML found wrong and where (line, column), on one line, without its source excerpt."""
-    problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
-    mark = getattr(exc, "problem_mark", None)
-    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else problem
 
 
 def _section(cfg_data: dict, name: str) -> object:

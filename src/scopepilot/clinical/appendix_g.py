@@ -149,6 +149,12 @@ def recommend_parameters(
             "(the half diagonal): its tips lie outside the image, so its radii would too; "
             "recompute the table with `scopepilot stats` (it leaves such tips out) or fix the row"
         )
+    if not row.p98 > row.p2:  # every tip at one distance: no r < R fits between p2 and p98
+        raise TableError(
+            f"table {table.source}: row {case_name!r}/{inst_name!r} has no spread (ratio_0.02 = ratio_0.98 = "
+            f"{row.p98:g}): the tips sit at one distance from the centre, so Appendix G's ranges are empty "
+            "(r < R <= r); use labels of more varied motion, or seed 001's Table I (omit --table)"
+        )
     d = half_diagonal(width, height)
     notes = [
         f"D = sqrt(({width}/2)^2 + ({height}/2)^2) = {d:.2f} px",

@@ -13,7 +13,7 @@ from scopepilot.clinical.appendix_g import ParameterAdvice, advice_text, recomme
 from scopepilot.clinical.engine import EngineConfig, ProgressSink, RunInterrupted, RunResult, run_units
 from scopepilot.clinical.figures import write_case_figures
 from scopepilot.clinical.statistics import PERCENTILE_METHOD, compute_table, pool
-from scopepilot.clinical.table1 import StatsTable, table_markdown, write_table_csv
+from scopepilot.clinical.table1 import StatsTable, TableError, table_markdown, write_table_csv
 from scopepilot.clinical.sources import discover
 from scopepilot.outputs import OutputLock, atomic_write_text, check_output_dir
 
@@ -53,7 +53,11 @@ class StatsReport(BaseModel):
     pending : list of str
         Videos not finished when the run was interrupted.
     advice : ParameterAdvice or None
-        Appendix G for the source's resolution (None when the videos differ in size).
+        Appendix G for the source's resolution (None when the videos differ in size, or when
+        the tips give no advice: see ``no_advice``).
+    no_advice : str or None
+        Why no Appendix G advice was written although the size is known (e.g. every tip at
+        one distance from the centre: no r < R fits).
     files : list of str
         Files written.
     """
@@ -75,6 +79,7 @@ class StatsReport(BaseModel):
     excluded: dict[str, str] = {}
     pending: list[str] = []
     advice: ParameterAdvice | None = None
+    no_advice: str | None = None
     files: list[str] = []
 
     def excluded_tips(self) -> int:
@@ -196,7 +201,11 @@ def _write_outputs(table: StatsTable, report: StatsReport, result: RunResult, so
     write_table_csv(table, out / "table.csv")
     files = [out / "table.csv"]
     if table.width and table.height:
-        report.advice = recommend_parameters(table, table.width, table.height, ratio_50=ratio_50)
+        try:
+            report.advice = recommend_parameters(table, table.width, table.height, ratio_50=ratio_50)
+        except TableError as err:  # the statistics stand; only the advice cannot be given
+            report.no_advice = str(err)
+    if report.advice is not None:
         atomic_write_text(out / "params.txt", advice_text(report.advice) + "\n")
         atomic_write_text(out / "params.json", report.advice.model_dump_json(indent=2) + "\n")
         files += [out / "params.txt", out / "params.json"]

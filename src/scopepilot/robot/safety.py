@@ -57,7 +57,8 @@ class SafetyLimits(ConfigModel):
         Hard band for the insertion depth ``l`` (m).
     tissue_clearance : float
         Smallest distance kept between the lens and the tissue surface, measured as the
-        shortest distance (not only along the shaft) (m); at most 50 mm.
+        shortest distance (not only along the shaft) (m); from 1 mm (a lens touching the tissue
+        smears it and may burn it under a xenon light) to 50 mm.
     joint_speed_fraction : float
         Fraction of the robot's joint speed limits that may be used, in (0, 1].
     lens_speed_max : float
@@ -75,7 +76,7 @@ class SafetyLimits(ConfigModel):
 
     insertion_min: Meters = Field(0.02, ge=0.0)
     insertion_max: Meters = Field(0.18, gt=0.0)
-    tissue_clearance: Meters = Field(0.005, ge=0.0, le=0.05)
+    tissue_clearance: Meters = Field(0.005, ge=0.001, le=0.05)
     joint_speed_fraction: Ratio = Field(1.0, gt=0.0, le=1.0)
     lens_speed_max: MetersPerSecond = Field(0.5, gt=0.0, le=1.0)
     roll_rate_max: RadiansPerSecond = Field(math.pi, gt=0.0, le=2 * math.pi)

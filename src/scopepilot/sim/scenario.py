@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from scopepilot.camera.pinhole import PinholeCamera
@@ -30,6 +29,7 @@ from scopepilot.robot.rcm import RcmGeometry, b4_axes
 from scopepilot.robot.safety import SafetyLimits
 from scopepilot.sim.tissue import Tissue
 from scopepilot.sim.trajectory import Trajectory
+from scopepilot.yaml_files import YamlFileError, load_yaml
 
 BUILTIN_SCENARIOS = ("F2", "IV-A", "IV-B", "IV-C", "IV-D", "IV-E")
 
@@ -250,41 +250,12 @@ def _to_si(raw: dict) -> dict:
     return raw
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """YAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last silently)."""
-
-
-def _construct_unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
-    seen: dict = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"the key {key!r} is given twice (lines {seen[key] + 1} and {key_node.start_mark.line + 1}); "
-                "keep one", key_node.start_mark)
-        seen[key] = key_node.start_mark.line
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
-
-
 def read_yaml(path: Path, what: str = "scenario") -> Any:
     """Parse a UTF-8 YAML file; binary or non-UTF-8 text, bad syntax and duplicate keys raise :class:`ScenarioError`."""
-    data = path.read_bytes()
-    if b"\x00" in data[:4096] or data[:2] in (b"\xff\xfe", b"\xfe\xff"):
-        raise ScenarioError(f"{path}: not a text file (binary or UTF-16); save the {what} as UTF-8 YAML")
     try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {err.start}); save the {what} as UTF-8 YAML") from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or " ".join(str(err).split())
-        raise ScenarioError(f"{path}: not valid YAML{where}: {problem}") from None
+        return load_yaml(path, what)
+    except YamlFileError as err:
+        raise ScenarioError(str(err)) from None
 
 
 #: fields that are discriminated unions: pydantic puts the chosen tag in the error path; users never wrote it
