@@ -109,3 +109,33 @@ def test_train_rejects_bad_arguments(tmp_path):
     assert res.exit_code == 2 and "not a .pt weights file" in _text(res)
     res = CliRunner().invoke(app, ["export", str(data), "--imgsz", "320", "--out", str(tmp_path / "x.onnx")])
     assert res.exit_code == 2 and "not a .pt weights file" in _text(res)
+
+
+def test_an_interrupted_run_resumes_to_its_last_epoch_with_its_own_settings(tmp_path):
+    pytest.importorskip("ultralytics")
+    import csv
+
+    from scopepilot.vision.ultralytics_detector import train
+
+    data = write_yolo_dataset(tmp_path / "d", 8, 4, seed=5)
+    out = tmp_path / "run"
+
+    def cut_off(epoch, epochs):
+        if epoch == 1:  # the session ends after the first of three epochs (last.pt is saved by then)
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(data, "scopepilot-nano", 3, 64, out, batch=4, workers=0, on_epoch=cut_off, real_optics=True)
+    assert (out / "weights" / "last.pt").is_file()
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--out", str(out), "--resume", "--epochs", "9"])
+    assert res.exit_code == 0, _text(res)
+    with open(out / "results.csv") as fh:
+        epochs = [int(float(r["epoch"])) for r in csv.DictReader(fh)]
+    assert epochs == [1, 2, 3]  # resumed at epoch 2 and kept the run's own 3 epochs, not --epochs 9
+    assert (out / "best.onnx").is_file()
+
+
+def test_resume_without_a_run_is_a_one_line_error(tmp_path):
+    data = write_yolo_dataset(tmp_path / "d", 2, 1, seed=1)
+    res = CliRunner().invoke(app, ["train", "--data", str(data), "--out", str(tmp_path / "none"), "--resume"])
+    assert res.exit_code == 2 and "--resume: nothing to resume" in _text(res)

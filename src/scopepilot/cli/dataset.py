@@ -1,4 +1,5 @@
-"""``scopepilot dataset render``: a YOLO data set of instrument tips rendered from a scenario."""
+"""``scopepilot dataset render``: a YOLO data set of instrument tips rendered from a scenario;
+``scopepilot dataset import``: labelled real frames (VOC, COCO, YOLO) converted into that layout."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from scopepilot.cli.errors import fail, validation_message
 
 console = Console(stderr=True)
 
-dataset_app = typer.Typer(help="Rendered training and validation data for the tip detector.", no_args_is_help=True)
+dataset_app = typer.Typer(help="Training and validation data for the tip detector: rendered, or imported from "
+                                   "labelled real frames.", no_args_is_help=True)
 app.add_typer(dataset_app, name="dataset")
 
 
@@ -162,3 +164,146 @@ def evaluate(
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         fail(str(err))
     print(json.dumps(result, indent=2))
+
+
+EXIT_INTERRUPTED = 130
+
+
+@dataset_app.command("import", help="""Convert labelled real frames (Pascal VOC, COCO or YOLO) into the YOLO layout `scopepilot train` reads.
+
+Writes DIR/images/{train,val,test}/NAME.jpg (hard links to the source frames when on the
+same file system, else copies; --copy always copies), DIR/labels/{split}/NAME.txt (one
+`cls cx cy w h` row per box, normalised to that frame's own size), DIR/data.yaml and
+DIR/import.json (the class mapping, the groups of each split, frame and box counts per
+split and class, dropped and clipped boxes, and `status`). The source is never modified.
+
+--classes names every source class in output order: CLASS keeps it, CLASS=NEW renames
+(several may merge), CLASS=drop drops its boxes (the frame stays). A source class it does
+not name is refused.
+
+Frames are split by group (the video), never by frame: --group (a regular expression with
+one capture group, searched in the file name; default: the prefix before the first
+underscore, v01_000025.jpg → v01), and --train/--val/--test list whole groups (ranges
+allowed: v01-v06). A group in two splits is refused; a group in none is refused unless
+--rest says where it goes. A YOLO source with images/train and images/val keeps its split
+when no list is given, and is refused when one group is in both.
+
+Each frame's size is read from its annotation and checked against the image file (a
+mismatch is refused, naming the file); boxes beyond the image are clipped and counted,
+boxes of zero area dropped and counted; NaN and swapped corners are refused. Ctrl-C or
+SIGTERM leaves import.json with "status": "interrupted" and no data.yaml (exit 130).""")
+def import_(
+    source: Path = typer.Argument(..., metavar="SOURCE", help="VOC folder (Annotations/, JPEGImages/), COCO JSON file or folder, "
+                                            "or YOLO folder (images/, labels/, data.yaml)."),
+    fmt: str = typer.Option(..., "--format", help="Source format: voc, coco or yolo."),
+    classes: str = typer.Option(..., "--classes", help="Every source class, in output order: CLASS, CLASS=NEW or "
+                                                       "CLASS=drop, comma-separated."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (outside SOURCE)."),
+    group: Optional[str] = typer.Option(None, "--group", show_default="^([^_]+)_, the prefix before the first _",
+                                        help="Regular expression with one capture group: the video of a file name."),
+    train: Optional[str] = typer.Option(None, "--train", help="Groups of the training split (v01-v06,v09)."),
+    val: Optional[str] = typer.Option(None, "--val", help="Groups of the validation split."),
+    test: Optional[str] = typer.Option(None, "--test", help="Groups of the test split (optional)."),
+    rest: str = typer.Option("error", "--rest", help="Groups in no list: error, drop, train, val or test."),
+    link: bool = typer.Option(True, "--link/--copy", help="Hard-link the images when possible, or always copy."),
+) -> None:
+    from scopepilot.datasets.classes import ClassMap
+    from scopepilot.datasets.importer import FORMATS, plan_import
+    from scopepilot.datasets.records import DatasetError
+    from scopepilot.datasets.split import REST_CHOICES, SplitSpec
+    from scopepilot.outputs import sigterm_as_interrupt
+
+    if fmt not in FORMATS:
+        fail(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
+    if rest not in REST_CHOICES:
+        fail(f"--rest: {rest!r} is not one of {', '.join(REST_CHOICES)}")
+    if not source.exists():
+        fail(f"SOURCE: {source} does not exist")
+    _check_import_out(out, source, fmt)
+    try:
+        with sigterm_as_interrupt():
+            plan = plan_import(source, fmt, ClassMap.parse(classes), SplitSpec(train, val, test, rest), group)
+    except DatasetError as err:
+        fail(str(err))
+    except KeyboardInterrupt:
+        fail(f"interrupted while reading {source}; nothing was written", code=EXIT_INTERRUPTED)
+    report = _write_import(plan, out, link)
+    _print_summary(report)
+    if report["status"] == "interrupted":
+        console.print(f"[yellow]interrupted[/yellow] {escape(_partial_note(report, out))}")
+        raise typer.Exit(code=EXIT_INTERRUPTED)
+    if report["status"] == "failed":
+        fail(f"writing into {out} failed: {report.get('error')}; {_partial_note(report, out)}", code=1)
+    print(f"data: {report['data_yaml']}")
+
+
+def _check_import_out(out: Path, source: Path, fmt: str) -> None:
+    """Refuse an --out that is SOURCE, lies inside it, or would clear SOURCE's own files."""
+    from scopepilot.datasets.importer import source_root
+    from scopepilot.outputs import OutputError, check_output_dir
+
+    root = source_root(source, fmt)  # a COCO file's images lie beside it or above annotations/
+    try:
+        check_output_dir(out, "--out", inputs=[root])
+    except OutputError as err:
+        fail(str(err))
+    owned = [out / sub for sub in ("images", "labels")]
+    src = source.resolve()
+    if any(o.resolve() == src or o.resolve() in src.parents for o in owned):
+        fail(f"--out: SOURCE {source} lies inside {out}'s images/ or labels/, which an import clears; "
+             "choose another output folder")
+
+
+def _write_import(plan, out: Path, link: bool) -> dict:
+    """Write the plan under the output lock with a progress bar; SIGTERM is a Ctrl-C there."""
+    from scopepilot.datasets.importer import write_import
+    from scopepilot.datasets.records import DatasetError
+    from scopepilot.outputs import OutputError, OutputLock, sigterm_as_interrupt
+
+    try:
+        with OutputLock(out), sigterm_as_interrupt(), \
+                Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
+                         TimeElapsedColumn(), console=console) as progress:
+            task = progress.add_task("writing", total=len(plan.frames))
+            return write_import(plan, out, link, progress=lambda done, total: progress.update(task, completed=done))
+    except (OutputError, DatasetError) as err:
+        fail(str(err))
+    except OSError as err:
+        fail(f"--out: cannot prepare {out}: {err}")
+    except KeyboardInterrupt:  # while clearing the folder or writing import.json: each file whole or absent
+        fail(f"interrupted while preparing {out}; it holds no data.yaml", code=EXIT_INTERRUPTED)
+
+
+def _partial_note(report: dict, out: Path) -> str:
+    return (f"{report['frames_written']} of {sum(s['frames'] for s in report['splits'].values())} frames written "
+            f"into {out}; no data.yaml, status in {out / 'import.json'}. Run the import again")
+
+
+def _print_summary(report: dict) -> None:
+    """The per-split table (groups, frames, boxes per class) and the dropped and clipped counts.
+
+    Plain text, not a Rich table: Rich shrinks its columns to an 80-column pipe and cuts the
+    class names, and this table is read in logs."""
+    names = list(report["names"].values())
+    header = ["split", "groups", "frames", *names, "boxes"]
+    rows = [[split, _short_groups(s["groups"]), s["frames"], *(s["boxes"][n] for n in names), s["boxes_total"]]
+            for split, s in report["splits"].items()]
+    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows)]
+    for row in (header, *rows):
+        print("  ".join(str(c).ljust(w) if k < 2 else str(c).rjust(w) for k, (c, w) in enumerate(zip(row, widths))))
+    dropped = report["dropped"]
+    by_class = ", ".join(f"{c} {n}" for c, n in dropped["boxes_by_class"].items()) or "none"
+    line = (f"dropped boxes: {by_class} (--classes), {dropped['degenerate_boxes']} of zero area; "
+            f"clipped to the image: {report['clipped_boxes']}")
+    if dropped["groups"]:
+        line += "; groups left out (--rest drop): " + ", ".join(f"{g} ({n} frames)" for g, n in dropped["groups"].items())
+    for key, n in report["notes"].items():
+        line += f"; {key.replace('_', ' ')}: {n}"
+    if report["classes_not_found"]:
+        line += "; named in --classes but not in the source: " + ", ".join(report["classes_not_found"])
+    print(line)
+
+
+def _short_groups(groups: list[str]) -> str:
+    """``v01…v06`` for a long list, the names otherwise."""
+    return ",".join(groups) if len(groups) <= 3 else f"{groups[0]}…{groups[-1]} ({len(groups)})"

@@ -1,9 +1,18 @@
-"""``scopepilot detect-eval``: precision, recall and mAP50 of a detector on a labelled data set."""
+"""``scopepilot detect-eval``: precision, recall and mAP50 of a detector on a labelled data set.
+
+Besides the per-class figures, an ONNX model is scored class-agnostically (every instrument
+class one class) and through the pipeline ``scopepilot track --hold 0`` runs, frame by frame:
+its tips and fused tracking point against the instrument boxes
+(:mod:`scopepilot.vision.tip_metrics`), the figures that decide whether the robot follows
+the instruments on real frames, where there are boxes but no tip points.
+"""
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
 
 import typer
 from rich.console import Console
@@ -15,7 +24,16 @@ from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail, warn
 from scopepilot.cli.track import read_yaml_mapping
 
+if TYPE_CHECKING:
+    from scopepilot.vision.pipeline import PerceptionConfig, TipPipeline
+    from scopepilot.vision.tip_metrics import FrameTips, TipMetrics
+    from scopepilot.vision.tip_tracks import TipTracks
+
 console = Console()
+
+#: frame times of a folder as ``track`` gives them (its --fps default, frames/s); with --hold 0 no
+#: tip is held, so the rate changes nothing, but the tracks are fed as ``track`` feeds them
+FOLDER_FPS = 30.0
 
 
 @app.command(
@@ -27,7 +45,13 @@ console = Console()
         "does (every class above --conf a candidate, class-wise NMS, its AP definitions), so that its "
         "figures compare with the validator's and with published mAPs; --single-label and --agnostic "
         "score the one-class-per-box output the pipeline acts on. A .pt model goes through Ultralytics' "
-        "validator (needs the 'train' extra)."
+        "validator (needs the 'train' extra). An .onnx model is also scored class-agnostically (AP50 with "
+        "every class but --exclude-classes one class, one box per object) and through the pipeline "
+        "`track --hold 0` runs on every frame (detector at --track-conf, Algorithm B, Eq. 14): instrument "
+        "recall (boxes holding a tip, one tip per box, nearest box centre first), tip precision (tips "
+        "inside an instrument box, edges included), false tips per frame, frames with instruments but no "
+        "tip, and how often the fused point is nearer the instruments' centre than the image centre is. "
+        "--json writes every figure with the counts."
     ),
 )
 def detect_eval(
@@ -39,37 +63,70 @@ def detect_eval(
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Input size for .pt models (px)."),
     agnostic: bool = typer.Option(False, "--agnostic", help="Class-agnostic NMS (one box per tip, as `track` runs) instead of the class-wise NMS of Ultralytics' validator."),
     single_label: bool = typer.Option(False, "--single-label", help="One class per box, the best (what the pipeline acts on), instead of every class above --conf as Ultralytics' validator decodes; --agnostic implies it."),
+    exclude_classes: list[str] = typer.Option([], "--exclude-classes", help="Classes of the data file that are no instrument (names or ids, comma-separated or repeated; e.g. SpecimenBag): left out of the class-agnostic AP50 and of the tip figures, mAP50 by class keeps them."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write every figure, with the numbers of frames and boxes, to this JSON file."),
+    track_conf: float = typer.Option(0.25, "--track-conf", min=0.0, max=1.0, help="Detector confidence threshold of the tip figures (track's --conf)."),
+    otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
 ) -> None:
-    from scopepilot.vision import SHIPPED_MODEL, ModelLoadError, OnnxDetector
-    from scopepilot.vision.evaluation import class_names_match, evaluate_detector
+    from scopepilot.vision import SHIPPED_MODEL
+    from scopepilot.vision.evaluation import class_names_match, evaluate_class_agnostic, evaluate_detector, split_images
+    from scopepilot.vision.tip_metrics import tip_metrics
 
     model = model or SHIPPED_MODEL
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
-    read_yaml_mapping(data, f"--data {data}")  # a binary or malformed file: one line, not a traceback
+    read_yaml_mapping(data, f"--data {data}", "data file")  # a binary or malformed file: one line, not a traceback
     if not model.is_file():
         fail(f"--model: model file '{model}' not found")
+    data_names = _data_names(data)
+    excluded = _excluded_names(exclude_classes, data_names)
+    perception, tracks = _pipeline_settings(config, otsu)
+    _check_json(json_out, [data, model, *([config] if config is not None else [])])
+    agnostic_m = tips = None
     if model.suffix == ".pt":
-        m = _validate_pt(data, model, imgsz, conf, iou)
-        per_class, names = {}, []
+        m, per_class, names = _validate_pt(data, model, imgsz, conf, iou), {}, []
+        warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
-        try:
-            det = OnnxDetector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
-        except ModelLoadError as exc:
-            fail(f"--model: {exc}")
+        det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
         other = class_names_match(det, data)
         if other is not None:
             warn(f"data classes {list(other)} differ from the model's {list(det.class_names)}")
-        cols = [TextColumn("[bold]detect-eval"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+        # one box per object for the class-agnostic figure; --agnostic already decodes that way
+        det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True)
+        pipeline = _track_pipeline(model, track_conf, perception)
+        cols = [TextColumn("[bold]detect-eval {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
         try:
             with Progress(*cols, console=Console(stderr=True)) as progress:
-                task = progress.add_task("images", total=None)
-                res = evaluate_detector(det, data, split, on_image=lambda i, n: progress.update(task, completed=i, total=n))
+                res = evaluate_detector(det, data, split, on_image=_progress(progress, "mAP"))
+                agnostic_m = evaluate_class_agnostic(det_agnostic, data, split, excluded, on_image=_progress(progress, "agnostic"))
+                tips = tip_metrics(pipeline_frames(split_images(data, split), pipeline, tracks, data_names, excluded,
+                                                   on_image=_progress(progress, "tips")))
         except ValueError as exc:
             fail(str(exc))
-        m = res.as_dict()
-        per_class, names = res.class_map50, list(det.class_names)
-    table = Table(title=escape(f"{model.name} on {data} ({split})"))  # a title is markup
+        m, per_class, names = res.as_dict(), res.class_map50, list(det.class_names)
+    _print_detection(f"{model.name} on {data} ({split})", m, per_class, names)
+    if agnostic_m is not None and tips is not None:
+        _print_agnostic(agnostic_m, excluded)
+        _print_tips(tips)
+    if json_out is not None:
+        report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks)
+        _write_json(json_out, report)
+
+
+def _onnx_detector(model: Path, **options):
+    """The ONNX detector of the mAP figures; a model that does not load is one ``--model`` line."""
+    from scopepilot.vision import ModelLoadError, OnnxDetector
+
+    try:
+        return OnnxDetector(model, **options)
+    except ModelLoadError as exc:
+        fail(f"--model: {exc}")
+
+
+def _print_detection(title: str, m: dict[str, float], per_class: dict[int, float], names: list[str]) -> None:
+    """The per-class detection figures, as before the tip figures existed."""
+    table = Table(title=escape(title))  # a title is markup
     for k in ("precision", "recall", "mAP50", "mAP50-95"):
         table.add_column(k, justify="right")
     table.add_row(*(f"{m[k]:.3f}" for k in ("precision", "recall", "mAP50", "mAP50-95")))
@@ -77,6 +134,168 @@ def detect_eval(
     if per_class:  # where the mean hides a weak class
         console.print(escape("mAP50 by class: " + ", ".join(
             f"{names[c] if c < len(names) else c} {ap:.3f}" for c, ap in sorted(per_class.items()))), soft_wrap=True)
+
+
+def _progress(progress: Progress, what: str) -> Callable[[int, int], None]:
+    """An ``on_image`` callback driving a new progress task named ``what``."""
+    task = progress.add_task(what, total=None)
+    return lambda i, n: progress.update(task, completed=i, total=n)
+
+
+def _data_names(data: Path) -> list[str]:
+    from scopepilot.vision.evaluation import data_class_names
+
+    try:
+        return data_class_names(data)
+    except (AttributeError, TypeError, ValueError) as exc:  # names that are no list, or ids that are no numbers
+        fail(f"--data {data}: its names cannot be read as class names ({exc})")
+
+
+def _excluded_names(specs: Sequence[str], names: Sequence[str]) -> list[str]:
+    """The class names ``--exclude-classes`` gives (names, case-insensitive, or ids of ``names``)."""
+    out: list[str] = []
+    for item in (part.strip() for spec in specs for part in spec.split(",")):
+        if not item:
+            continue
+        if item.isdigit() and int(item) < len(names):
+            name = names[int(item)]
+        else:
+            found = [n for n in names if n.casefold() == item.casefold()]
+            if not found:
+                fail(f"--exclude-classes: '{item}' is no class of the data file; its classes are "
+                     + ", ".join(f"{i} {n}" for i, n in enumerate(names)))
+            name = found[0]
+        if name not in out:
+            out.append(name)
+    return out
+
+
+def _pipeline_settings(config: Path | None, otsu: bool) -> tuple["PerceptionConfig", "TipTracks"]:
+    """Perception and tip tracks as ``track --hold 0 [--otsu] [--config C]`` builds them."""
+    from scopepilot.cli.track import _load_config, _parameters
+
+    cfg_data = _load_config(config) if config is not None else {}
+    perception, _, tracks = _parameters(cfg_data, config, otsu, {}, hold=0.0)
+    return perception, tracks
+
+
+def _track_pipeline(model: Path, conf: float, perception: "PerceptionConfig") -> "TipPipeline":
+    """The pipeline ``track`` runs: its detector (class-agnostic NMS, one class per box) and ``perception``."""
+    from scopepilot.cli.track import available_cores
+    from scopepilot.vision import ModelLoadError, TipPipeline, load_detector
+
+    try:
+        detector = load_detector(model, conf=conf, threads=min(2, available_cores()), agnostic=True)
+    except ModelLoadError as exc:
+        fail(f"--model: {exc}")
+    return TipPipeline(detector, perception)
+
+
+def pipeline_frames(files: Sequence[Path], pipeline: "TipPipeline", tracks: "TipTracks", data_names: Sequence[str],
+                    excluded: Sequence[str] = (), on_image: Callable[[int, int], None] | None = None
+                    ) -> Iterator["FrameTips"]:
+    """Each image's tips and fused point as ``track --hold 0`` writes them, with its instrument boxes.
+
+    The tips are every row the track CSV holds for the frame (``u_px, v_px``: one Algorithm B
+    barycenter per detection, before the tracks merge duplicates); the fused point is its
+    ``track_u_px, track_v_px`` (Eq. 14 over the tips the tracks return). Boxes of the
+    ``excluded`` class names are no instruments and are dropped.
+
+    Raises
+    ------
+    ValueError
+        For an image that cannot be read.
+    """
+    import numpy as np
+
+    from scopepilot.vision.evaluation import read_image, read_yolo_labels
+    from scopepilot.vision.tip_metrics import FrameTips
+    from scopepilot.vision.tracker import carry_tips
+
+    tracks.reset()
+    for n, f in enumerate(files):
+        img = read_image(f)
+        h, w = img.shape[:2]
+        cls, boxes = read_yolo_labels(f, w, h)
+        instrument = np.array([not (c < len(data_names) and data_names[c] in excluded) for c in cls], bool)
+        result = carry_tips(pipeline.process(img), tracks, n / FOLDER_FPS)
+        tp = result.tracking_point
+        yield FrameTips(
+            tips_uv=np.array([[t.u, t.v] for t in result.tips], float).reshape(-1, 2),
+            fused_uv=None if tp is None else np.array([tp.u, tp.v]),
+            boxes_xyxy=boxes[instrument.reshape(-1)],
+            image_centre=(w / 2, h / 2),  # track's principal point (PinholeCamera.from_hfov)
+        )
+        if on_image is not None:
+            on_image(n + 1, len(files))
+
+
+def _fmt(x: float) -> str:
+    return "–" if math.isnan(x) else f"{x:.3f}"
+
+
+def _print_agnostic(m, excluded: Sequence[str]) -> None:
+    note = f"; excluded: {', '.join(excluded)}" if excluded else ""
+    console.print(escape(f"class-agnostic AP50 {m.map50:.3f} (AP50-95 {m.map50_95:.3f}, P {m.precision:.3f}, "
+                         f"R {m.recall:.3f}; {m.n_labels} instrument boxes, every class one{note})"), soft_wrap=True)
+
+
+def _print_tips(t: "TipMetrics") -> None:
+    """The pipeline figures, each over what it counts (the counts row)."""
+    table = Table(title=escape(f"tips of `track --hold 0`: {t.frames} frames, {t.boxes} instrument boxes, {t.tips} tips"))
+    for k in ("instrument recall", "tip precision", "false tips / frame", "instruments, no tip", "fused point nearer"):
+        table.add_column(k, justify="right")
+    table.add_row(_fmt(t.instrument_recall), _fmt(t.tip_precision), _fmt(t.false_tips_per_frame),
+                  _fmt(t.frames_with_instruments_no_tip_share), _fmt(t.fused_nearer_share))
+    table.add_row(f"{t.boxes_with_tip}/{t.boxes}", f"{t.tips_in_box}/{t.tips}", f"{t.false_tips}/{t.frames}",
+                  f"{t.frames_with_instruments_no_tip}/{t.frames_with_instruments}",
+                  f"{t.frames_fused_nearer}/{t.frames_fused_compared}")
+    console.print(table)
+    console.print(escape(f"frames with instruments and no tip on any: {t.frames_with_instruments_no_tip_on_instrument}/"
+                         f"{t.frames_with_instruments} ({_fmt(t.frames_with_instruments_no_tip_on_instrument_share)})"),
+                  soft_wrap=True)
+
+
+def _check_json(path: Path | None, inputs: list[Path]) -> None:
+    """Refuse, before any work, a --json path that is an input, a folder or unwritable."""
+    from scopepilot.outputs import OutputError, check_output_file
+
+    if path is None:
+        return
+    try:
+        check_output_file(path, "--json", inputs=inputs)
+    except OutputError as exc:
+        fail(str(exc))
+
+
+def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names: list, agnostic_m, excluded: Sequence[str],
+            tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks") -> dict:
+    """Every figure of the run as JSON-ready data (a NaN share as ``null``)."""
+    report: dict = {
+        "model": str(model), "data": str(data), "split": split,
+        "frames": tips.frames if tips is not None else None,
+        "boxes": agnostic_m.n_labels if agnostic_m is not None else None,
+        "detection": {**m, "mAP50_by_class": {str(names[c] if c < len(names) else c): ap for c, ap in sorted(per_class.items())}},
+        "class_agnostic": None, "pipeline": None,
+    }
+    if agnostic_m is not None:
+        report["class_agnostic"] = {"AP50": agnostic_m.map50, "AP50-95": agnostic_m.map50_95, "precision": agnostic_m.precision,
+                                    "recall": agnostic_m.recall, "boxes": agnostic_m.n_labels, "excluded_classes": list(excluded)}
+    if tips is not None:
+        report["pipeline"] = {**tips.as_dict(), "settings": {
+            "conf": track_conf, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
+            "perception": perception.model_dump(mode="json")}}
+    return report
+
+
+def _write_json(path: Path, report: dict) -> None:
+    from scopepilot.outputs import atomic_write_text
+
+    try:
+        atomic_write_text(path, json.dumps(report, indent=2, allow_nan=False) + "\n")  # whole or not at all
+    except OSError as exc:
+        fail(f"--json: {path} could not be written ({exc.strerror or exc})", code=1)
+    console.print(escape(f"→ {path}"), soft_wrap=True)
 
 
 def _validate_pt(data: Path, model: Path, imgsz: int, conf: float, iou: float) -> dict[str, float]:

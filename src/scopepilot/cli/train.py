@@ -51,7 +51,7 @@ def check_out(path: Path, check, option: str = "--out", inputs=()) -> Path:
 )
 def train(
     data: Path = typer.Option(..., "--data", help="Ultralytics data.yaml (see `scopepilot make-tip-data`)."),
-    model: str = typer.Option("scopepilot-nano", "--model", help="Model yaml path, shipped config name, or .pt weights to continue from."),
+    model: str = typer.Option("scopepilot-nano", "--model", help="Model yaml path, shipped config name, .pt weights to continue from, or a float ONNX export of scopepilot-nano (its weights are recovered, e.g. the render-trained scopepilot-nano-384x512-float.onnx)."),
     epochs: int = typer.Option(10, "--epochs", min=1, help="Training epochs."),
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Square training size (px)."),
     export_imgsz: Optional[str] = typer.Option(None, "--export-imgsz", help="ONNX input size N or H,W (e.g. 256,320 for 4:3 frames); default --imgsz."),
@@ -62,30 +62,55 @@ def train(
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="PyTorch CPU threads; default: every core (Ultralytics alone takes one fewer)."),
     flipud: float = typer.Option(0.0, "--flipud", min=0.0, max=1.0, help="Probability of an up-down flip per training image (left-right flips stay at 0.5): a rolled scope shows instruments pointing any way."),
     save_epochs: bool = typer.Option(False, "--save-epochs", help="Also keep each epoch's weights as weights/epoch0.pt, epoch1.pt, ... (counted from 0), e.g. for `scopepilot average`."),
+    real_optics: bool = typer.Option(False, "--real-optics", help="Augment every training image with real laparoscopic optics: specular glints, smoke, blood, blur, colour and exposure shifts, the scope's circular border."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the interrupted run in --out from its weights/last.pt (saved every epoch), with the settings it was started with: a long CPU run trains in chunks that survive being cut off."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import resolve_model_config
     from scopepilot.vision.ultralytics_detector import train as train_model
 
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
-    try:
-        cfg = resolve_model_config(model)
-    except FileNotFoundError as exc:
-        fail(f"--model: {exc}")
+    if not resume and model.endswith(".onnx"):
+        model = str(_weights_from_onnx(Path(model), out))
+    if resume:
+        cfg = out / "weights" / "last.pt"
+        if not cfg.is_file():
+            fail(f"--resume: nothing to resume in {out} (no weights/last.pt); start the run without --resume")
+    else:
+        try:
+            cfg = resolve_model_config(model)
+        except FileNotFoundError as exc:
+            fail(f"--model: {exc}")
     exp = parse_imgsz(export_imgsz, "--export-imgsz") if export_imgsz else None
-    _check_run_folder(out, data, cfg)
+    if not resume:
+        _check_run_folder(out, data, cfg)
     columns = [TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn()]
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("epochs", total=epochs)
         try:
             result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
                                  export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs,
+                                 real_optics=real_optics, resume=resume,
                                  on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
         except (ImportError, RuntimeError) as exc:  # the training extra is not installed
             fail(str(exc))
     m = result.metrics
     console.print(escape(f"weights {result.weights}\nonnx    {result.onnx}"), soft_wrap=True)
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")
+
+
+def _weights_from_onnx(onnx_file: Path, out: Path) -> Path:
+    """A float ONNX detector as a checkpoint to fine-tune from (``OUT.start.pt`` beside the run folder)."""
+    from scopepilot.vision.checkpoint_from_onnx import checkpoint_from_onnx
+    from scopepilot.vision.ultralytics_detector import resolve_model_config
+
+    if not onnx_file.is_file():
+        fail(f"--model: ONNX file '{onnx_file}' not found")
+    start = out.parent / f"{out.name}.start.pt"  # outside the run folder, which Ultralytics rewrites
+    try:
+        return checkpoint_from_onnx(onnx_file, resolve_model_config("scopepilot-nano"), start)
+    except ValueError as exc:
+        fail(f"--model: {exc}")
 
 
 def _check_run_folder(out: Path, data: Path, model_file: Path) -> None:

@@ -6,13 +6,15 @@ The definitions follow Ultralytics' validator: detections sorted by confidence a
 matched greedily to unmatched ground truth of the same class at IoU ≥ threshold; AP is
 the area under the monotone precision envelope sampled at 101 recall points; precision
 and recall are reported at the confidence that maximizes the mean F1 over classes.
+:func:`evaluate_class_agnostic` scores the same way with every class but the excluded
+ones made one ("instrument"), for detectors whose class is secondary to finding the tool.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Collection, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -141,6 +143,47 @@ def _label_path(img: Path) -> Path:
     return Path(*parts).with_suffix(".txt")
 
 
+def read_yolo_labels(image: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Class ids ``(M,)`` and boxes ``(M, 4)`` xyxy (px) of one image's YOLO label file.
+
+    The rows ``cls cx cy w h`` are normalised to this image's own ``width`` × ``height`` (px);
+    a missing or empty label file is an image without objects.
+    """
+    lab = _label_path(image)
+    rows = np.loadtxt(lab, ndmin=2) if lab.is_file() and lab.stat().st_size else np.zeros((0, 5))
+    cx, cy, bw, bh = rows[:, 1] * width, rows[:, 2] * height, rows[:, 3] * width, rows[:, 4] * height
+    return rows[:, 0].astype(int), np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], axis=1)
+
+
+def read_image(image: Path) -> np.ndarray:
+    """A BGR frame, as ``track`` reads a folder's images.
+
+    Raises
+    ------
+    ValueError
+        When the file cannot be decoded.
+    """
+    img = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"image '{image}' could not be read")
+    return img
+
+
+def _detected_images(detector: Detector, files: Sequence[Path], on_image: Callable[[int, int], None] | None
+                     ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per image: ground-truth classes and xyxy boxes, then predicted xyxy boxes, classes, confidences."""
+    for n, f in enumerate(files):
+        img = read_image(f)
+        gt_c, gt = read_yolo_labels(f, img.shape[1], img.shape[0])
+        dets = detector.detect(img)
+        pb = np.array([d.xyxy for d in dets]).reshape(-1, 4)
+        pc = np.array([d.class_id for d in dets], int)
+        pf = np.array([d.confidence for d in dets], float)
+        yield gt_c, gt, pb, pc, pf
+        if on_image is not None:
+            on_image(n + 1, len(files))
+
+
 def evaluate_detector(detector: Detector, data_yaml: str | Path, split: str = "val",
                       on_image: Callable[[int, int], None] | None = None, max_images: int | None = None) -> DetectionMetrics:
     """Run ``detector`` over a split of a YOLO data set and score it.
@@ -149,28 +192,63 @@ def evaluate_detector(detector: Detector, data_yaml: str | Path, split: str = "v
     """
     files = split_images(Path(data_yaml), split)[:max_images]
     tps, confs, pcls, gcls = [], [], [], []
-    for n, f in enumerate(files):
-        img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-        if img is None:
-            raise ValueError(f"image '{f}' could not be read")
-        h, w = img.shape[:2]
-        lab = _label_path(f)
-        rows = np.loadtxt(lab, ndmin=2) if lab.is_file() and lab.stat().st_size else np.zeros((0, 5))
-        gt_c = rows[:, 0].astype(int)
-        cx, cy, bw, bh = rows[:, 1] * w, rows[:, 2] * h, rows[:, 3] * w, rows[:, 4] * h
-        gt = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], axis=1)
-        dets = detector.detect(img)
-        pb = np.array([d.xyxy for d in dets]).reshape(-1, 4)
-        pc = np.array([d.class_id for d in dets], int)
-        pf = np.array([d.confidence for d in dets], float)
+    for gt_c, gt, pb, pc, pf in _detected_images(detector, files, on_image):
         tps.append(_match(pb, pc, pf, gt, gt_c))
         confs.append(pf)
         pcls.append(pc)
         gcls.append(gt_c)
-        if on_image is not None:
-            on_image(n + 1, len(files))
     return metrics_from_matches(np.concatenate(tps), np.concatenate(confs), np.concatenate(pcls),
                                 np.concatenate(gcls), len(files))
+
+
+def evaluate_class_agnostic(detector: Detector, data_yaml: str | Path, split: str = "val",
+                            exclude_classes: Collection[str] = (), on_image: Callable[[int, int], None] | None = None,
+                            max_images: int | None = None) -> DetectionMetrics:
+    """Score ``detector`` with every class but ``exclude_classes`` taken as one class.
+
+    A box of any kept class matches a ground-truth box of any kept class (IoU and AP as
+    :func:`evaluate_detector`): the figure of a detector whose job is to find the
+    instruments, whatever it names them. Excluded classes (by name, case-insensitive) are
+    dropped from both sides: the data set's boxes by the data file's ``names``, the
+    detections by their ``class_name``, so a kept-but-not-instrument class (e.g.
+    ``SpecimenBag``) is neither missed nor a false positive. Use a detector with
+    class-agnostic NMS (one box per object): class-wise NMS would leave one box per class
+    on an instrument, and all but one would be false positives here. The result's only
+    class is 0; ``class_map50`` is ``{0: map50}``.
+    """
+    files = split_images(Path(data_yaml), split)[:max_images]
+    excluded = {name.casefold() for name in exclude_classes}
+    data_names = data_class_names(data_yaml)
+    model_names = list(detector.class_names)
+
+    def kept(ids: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        # an id without a name (names shorter than the ids used) is kept: it is no excluded class
+        return np.array([not (i < len(names) and names[i].casefold() in excluded) for i in ids], bool).reshape(-1)
+
+    tps, confs, n_gt = [], [], 0
+    for gt_c, gt, pb, pc, pf in _detected_images(detector, files, on_image):
+        gt = gt[kept(gt_c, data_names)]
+        keep = kept(pc, model_names)
+        pb, pf = pb[keep], pf[keep]
+        zeros = np.zeros(len(pb), int)
+        tps.append(_match(pb, zeros, pf, gt, np.zeros(len(gt), int)))
+        confs.append(pf)
+        n_gt += len(gt)
+    conf = np.concatenate(confs)
+    return metrics_from_matches(np.concatenate(tps), conf, np.zeros(len(conf), int), np.zeros(n_gt, int), len(files))
+
+
+def data_class_names(data_yaml: str | Path) -> list[str]:
+    """The ``names`` of an Ultralytics data.yaml as a list indexed by class id.
+
+    A mapping with gaps in its ids (a class dropped without renumbering) keeps every name at
+    its id; a missing id is named by its number.
+    """
+    names = yaml.safe_load(Path(data_yaml).read_text()).get("names", {})
+    if not isinstance(names, dict):
+        return [str(n) for n in names]
+    by_id = {int(k): str(v) for k, v in names.items()}
+    return [by_id.get(i, str(i)) for i in range(max(by_id, default=-1) + 1)]
 
 
 def class_names_match(detector: Detector, data_yaml: str | Path) -> Sequence[str] | None:

@@ -81,6 +81,8 @@ def train(
     threads: int | None = None,
     flipud: float = 0.0,
     save_epochs: bool = False,
+    real_optics: bool = False,
+    resume: bool = False,
 ) -> TrainResult:
     """Train a detector from a model yaml (random init, offline) and export it to ONNX.
 
@@ -113,6 +115,14 @@ def train(
     save_epochs : bool, optional
         Also keep every epoch's weights, ``weights/epoch0.pt``, ``epoch1.pt``, … (Ultralytics
         counts from 0), e.g. to average the last few (:func:`average_checkpoints`).
+    real_optics : bool, optional
+        Add the augmentations of real laparoscopic optics (:mod:`scopepilot.vision.real_optics`:
+        glints, smoke, blood, blur, colour, the circular border) to every training image.
+    resume : bool, optional
+        Continue the interrupted run in ``out_dir`` from its ``weights/last.pt`` (saved after
+        every epoch) with the settings it was started with; ``model``, ``epochs`` and the other
+        training settings are then taken from the run, not from the arguments. A long CPU run
+        is trained this way in chunks that survive being cut off.
 
     A ``.pt`` model continues training from its weights (*fine-tuning*), with
     ``FINETUNE_OPTIMIZER`` at ``FINETUNE_LR0`` and no warm-up. (Ultralytics loads the
@@ -120,10 +130,13 @@ def train(
     it silently trains the ``.pt`` file's architecture from random initialization.)
     """
     ul = _ultralytics()
-    cfg = resolve_model_config(model)
+    out = Path(out_dir).resolve()
+    last = out / "weights" / "last.pt"
+    if resume and not last.is_file():
+        raise FileNotFoundError(f"nothing to resume in {out}: no weights/last.pt (start the run without --resume)")
+    cfg = last if resume else resolve_model_config(model)
     finetune = cfg.suffix == ".pt"
     schedule = dict(optimizer=FINETUNE_OPTIMIZER, lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
-    out = Path(out_dir).resolve()
     import ultralytics.utils.torch_utils as ul_torch  # noqa: PLC0415
 
     # select_device() sets torch's threads from this module constant (cores - 1) for CPU training
@@ -131,13 +144,22 @@ def train(
     yolo = ul.YOLO(str(cfg), task="detect")
     if on_epoch is not None:
         yolo.add_callback("on_fit_epoch_end", lambda tr: on_epoch(int(tr.epoch) + 1, int(tr.epochs)))
-    yolo.train(
-        data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
-        device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
-        project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
-        close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, save_period=1 if save_epochs else -1,
-        **schedule,
-    )
+    if real_optics or (resume and _run_used_real_optics(out)):
+        from scopepilot.vision import real_optics as optics  # noqa: PLC0415
+
+        yolo.add_callback("on_pretrain_routine_end", lambda tr: optics.install(tr, seed=seed))
+        (out / "real_optics.txt").parent.mkdir(parents=True, exist_ok=True)
+        (out / "real_optics.txt").write_text(f"{optics.RealOpticsConfig()}\n")  # resume re-installs them
+    if resume:
+        yolo.train(resume=True)
+    else:
+        yolo.train(
+            data=str(Path(data).resolve()), epochs=epochs, imgsz=imgsz, batch=batch, workers=workers,
+            device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
+            project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
+            close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, save_period=1 if save_epochs else -1,
+            **schedule,
+        )
     best = out / "weights" / "best.pt"
     onnx_path = export_onnx(best, export_imgsz or imgsz, out / "best.onnx")
     # score the exported file through the inference path `track` uses
@@ -146,6 +168,10 @@ def train(
 
     metrics = evaluate_detector(OnnxDetector(onnx_path, conf=0.001, iou=0.7), data).as_dict()
     return TrainResult(best, onnx_path, metrics)
+
+
+def _run_used_real_optics(out: Path) -> bool:
+    return (out / "real_optics.txt").is_file()
 
 
 def average_checkpoints(weights: Sequence[str | Path], out_path: str | Path) -> Path:
