@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 CORE   := $(VENV)/.installed-render
 STAMP  := $(VENV)/.installed-test
 
-.PHONY: install demo test bench eval-detector clean
+.PHONY: install demo demo-real test bench eval-detector clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,13 @@ install: $(STAMP)
 ## shipped detector; writes runs/demo (video, figures, metrics, report.html) and prints the report path
 demo: $(CORE)
 	$(BIN)/scopepilot demo --scenario IV-D --robot ur3 --out runs/demo
+
+## demo-real: the perception on real frames: video v07 of m2cai16-tool-locations (not trained on) as a
+## stop-motion clip through `track` with the default (real-trained) detector, scored against its boxes;
+## writes runs/real-demo (annotated video, stills, figures, index.html; CC BY-NC-SA 4.0 like the frames)
+M2CAI16 ?= ../shared/data/m2cai16-tool-locations
+demo-real: $(CORE)
+	$(BIN)/scopepilot real-demo --frames $(M2CAI16) --video v07 --labels $(M2CAI16)/Annotations --out runs/real-demo
 
 ## test: install what the tests need and run them
 test: $(STAMP)

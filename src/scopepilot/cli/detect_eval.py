@@ -56,7 +56,11 @@ FOLDER_FPS = 30.0
 )
 def detect_eval(
     data: Path = typer.Option(..., "--data", help="Ultralytics data.yaml."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Detector (.onnx or .pt); default: the shipped ONNX model."),
+    model: Optional[str] = typer.Option(None, "--model", metavar="real|rendered|synthetic|PATH",
+                                        help="Detector: 'real' (trained on real m2cai16 frames), 'rendered' "
+                                             "(trained on renders; the default, so that a score keeps its meaning "
+                                             "when the real-trained file is installed), 'synthetic', or a .onnx / "
+                                             ".pt file."),
     split: str = typer.Option("val", "--split", help="Data split to score."),
     conf: float = typer.Option(0.001, "--conf", min=0.0, max=1.0, help="Confidence threshold (low for mAP)."),
     iou: float = typer.Option(0.7, "--iou", min=0.01, max=1.0, help="NMS IoU threshold."),
@@ -69,11 +73,11 @@ def detect_eval(
     otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
     config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
 ) -> None:
-    from scopepilot.vision import SHIPPED_MODEL
+    from scopepilot.cli.track import resolve_model_option
     from scopepilot.vision.evaluation import class_names_match, evaluate_class_agnostic, evaluate_detector, split_images
     from scopepilot.vision.tip_metrics import tip_metrics
 
-    model = model or SHIPPED_MODEL
+    model = resolve_model_option(model, default="rendered")
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
     read_yaml_mapping(data, f"--data {data}", "data file")  # a binary or malformed file: one line, not a traceback

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import contextlib
-from typing import Iterator
+from typing import Iterator, Optional
 
 import typer
 from rich.console import Console
@@ -14,19 +14,35 @@ from rich.markup import escape
 from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail
 from scopepilot.cli.train import check_out, parse_imgsz
+from scopepilot.vision.licence import M2CAI16_DATA_LICENCE
 
 console = Console(stderr=True)
 
 
 def _report(onnx_path: Path, kind: str = "") -> None:
     """Read the written file back, as `track` and `simulate --vision` will load it, and say what it is."""
+    from scopepilot.vision.licence import detector_data_licence
     from scopepilot.vision.onnx_detector import OnnxDetector
 
     det = OnnxDetector(onnx_path)
     h, w = det.input_hw
+    licence = detector_data_licence(det)
+    terms = f", data licence: {licence}" if licence else ""
     # soft_wrap: one line whatever the terminal width (a long path must not split the size)
-    console.print(escape(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)})"),
+    console.print(escape(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)}{terms})"),
                   soft_wrap=True)
+
+
+def _data_licence(text: str | None) -> str | None:
+    """``--data-licence`` as it will be stored (one line), ``None`` when not given; a bad one is one error line."""
+    from scopepilot.vision.licence import check_licence_text
+
+    if text is None:
+        return None
+    try:
+        return check_licence_text(text)
+    except ValueError as exc:
+        fail(f"--data-licence: {exc}")
 
 
 def _check_out(out: Path, inputs: list[Path]) -> None:
@@ -58,26 +74,44 @@ def _written_whole(out: Path) -> Iterator[Path]:
         "opset 17, static shape, no NMS in the graph, weights stored as float16 (float32 arithmetic). "
         "The shipped detector's three files are one set of weights exported at 384,512, then quantized "
         "(`scopepilot quantize`) for the default, kept in float as the reference, and exported at "
-        "320,416 and quantized for the fast file. Needs the 'train' extra."
+        "320,416 and quantized for the fast file. Weights trained on data under their own licence "
+        "carry it: --data-licence TEXT stores it in the file's metadata (key data_licence; `quantize` "
+        "keeps it), and loading such a model prints a one-line notice naming the terms. For weights "
+        "trained on m2cai16-tool-locations: --data-licence \"" + M2CAI16_DATA_LICENCE + "\". "
+        "Needs the 'train' extra."
     ),
 )
 def export(
     weights: Path = typer.Argument(..., help="Ultralytics .pt weights."),
     imgsz: str = typer.Option(..., "--imgsz", help="ONNX input size N or H,W in pixels (multiples of 32), e.g. 320,416 for 4:3 frames."),
     out: Path = typer.Option(..., "--out", help="ONNX file to write."),
+    data_licence: Optional[str] = typer.Option(
+        None, "--data-licence", metavar="TEXT",
+        help="The licence of the training data, which the weights carry apart from scopepilot's MIT licence "
+             "(one line, e.g. 'CC BY-NC-SA 4.0 (m2cai16-tool)'); written into the ONNX metadata as data_licence."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import export_onnx
 
     if not weights.is_file() or weights.suffix != ".pt":
         fail(f"WEIGHTS: '{weights}' is not a .pt weights file")
     size = parse_imgsz(imgsz)
+    licence = _data_licence(data_licence)
     _check_out(out, [weights])
     try:
         with _written_whole(out) as tmp:
             export_onnx(weights, size, tmp)
+            if licence is not None:  # inside the block: a file without its terms never reaches --out
+                _write_licence(tmp, licence)
     except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
         fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     _report(out)
+
+
+def _write_licence(path: Path, licence: str) -> None:
+    """Store ``licence`` in the ONNX file's metadata; a missing ``onnx`` package is an ImportError."""
+    from scopepilot.vision.licence import write_data_licence
+
+    write_data_licence(path, licence)
 
 
 @app.command(

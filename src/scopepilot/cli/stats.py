@@ -14,6 +14,7 @@ from scopepilot.cli.errors import fail, warn
 from scopepilot.cli.options import choice_parser, int_parser
 from scopepilot.cli.params import RATIO_50, pixels_option
 from scopepilot.clinical.records import MAX_IMAGE_PX
+from scopepilot.vision.model_names import MODEL_HELP, MODEL_METAVAR
 
 KINDS = ("auto", "endovis", "yolo", "track", "video")
 ENGINES = ("local", "ray")
@@ -71,7 +72,9 @@ class RichProgress:
         "and reported); a truncated video is counted as far as it decodes and reported. Videos run in parallel; results are cached per video "
         "in DIR/cache, keyed by the files' content, image size, class names and detector, "
         "so a rerun resumes and counts nothing twice. Ctrl-C or SIGTERM stops the workers at "
-        "once, keeps the finished videos cached and exits 130. DIR must not be SOURCE or "
+        "once, keeps the finished videos cached and exits 130. Videos run through the detector trained "
+        "on real frames (--model real, CC BY-NC-SA 4.0 data terms; rendered while it is not installed). "
+        "DIR must not be SOURCE or "
         "inside it. Bad input is a one-line error (exit code 2); a failed video exits 1. "
         "Example: scopepilot stats ../shared/data/endovis15-pose --out runs/endovis"
     ),
@@ -95,8 +98,9 @@ def stats(
     workers: Optional[int] = typer.Option(
         None, "--workers", metavar="N", parser=int_parser("--workers", 1, MAX_WORKERS, "workers"),
         help="Parallel workers (default: all CPU cores)."),
-    model: Optional[Path] = typer.Option(None, "--model",
-                                         help="Video only: detector model file for the default detector."),
+    model: Optional[str] = typer.Option(None, "--model", metavar=MODEL_METAVAR,
+                                        help="Video only: " + MODEL_HELP + " Default: real (rendered, with a "
+                                             "warning, while the real-trained file is not installed)."),
     ratio_50: str = typer.Option("percentile", "--ratio-50", metavar="[percentile|mean]",
                                  parser=choice_parser("--ratio-50", RATIO_50),
                                  help="ratio_0.5 of Appendix G: 'percentile' or 'mean'."),
@@ -113,12 +117,11 @@ def stats(
         config = EngineConfig(engine=engine, workers=workers, address=address)
     except ValidationError as e:
         fail(validation_message(e, rename={"workers": "--workers", "address": "--address"}))
-    if model is not None and not model.is_file():
-        fail(f"--model: {model} is not a file; pass an ONNX detector export, or leave --model out "
-             "for the shipped detector")
+    model_path = _model_path(model)
     # One worker in this process may use both cores for inference; a pool runs one thread per worker.
     threads = 2 if workers == 1 else 1
-    factory = DefaultDetectorFactory(str(model) if model else None, threads=threads)
+    # no --model: the factory picks the default itself, and warns only if a video needs it
+    factory = DefaultDetectorFactory(str(model_path) if model_path else None, threads=threads)
     report, table = _run(source, out, kind, width, height, config, factory, ratio_50,
                          figures=not no_figures, use_cache=not no_cache)
     _print_summary(report)
@@ -131,6 +134,19 @@ def stats(
                    f"r < R <= {a.R_max_px:.1f} px")
     elif report.no_advice:
         warn(f"no Appendix G advice: {report.no_advice}")
+
+
+def _model_path(model: str | None) -> Path | None:
+    """The file ``--model`` names (a model name or a path), ``None`` when omitted; a missing file is one line."""
+    from scopepilot.cli.track import resolve_model_option
+
+    if model is None:
+        return None
+    path = resolve_model_option(model)
+    if not path.is_file():
+        fail(f"--model: {model} is not a file; pass an ONNX detector export or a model name "
+             f"({MODEL_METAVAR}), or leave --model out for the default detector")
+    return path
 
 
 def _run(source, out, kind, width, height, config, factory, ratio_50, figures, use_cache):

@@ -15,6 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail, finite_option, validation_message, warn
+from scopepilot.vision.model_names import MODEL_HELP, MODEL_METAVAR
 from scopepilot.yaml_files import YamlFileError, load_yaml
 
 console = Console(stderr=True)
@@ -41,12 +42,16 @@ PROFILE_OPTIONS = {"r_px": "--r", "R_px": "--R", "v_max": "--vmax"}
         "one row with n_tips=0. Rows are flushed as they are computed, so an abort keeps them; "
         "Ctrl-C and SIGTERM (kill) stop the same way, with the video finalized (playable) up to "
         "the last frame written. An output that is an input (the video, an image of the folder, "
-        "--model, --config) is refused before any work."
+        "--model, --config) is refused before any work. The default detector is the one trained on real "
+        "laparoscopic frames (--model real; CC BY-NC-SA 4.0 data terms, a notice says so); --model rendered "
+        "is the render-trained one, free of them. Until the real-trained file is installed the default "
+        "falls back to the rendered model with a warning."
     ),
 )
 def track(
     input: str = typer.Argument(..., help="Video file, folder of images, or camera index."),
-    model: Optional[Path] = typer.Option(None, "--model", "-m", help="ONNX detector (Ultralytics export); default: the shipped model."),
+    model: Optional[str] = typer.Option(None, "--model", "-m", metavar=MODEL_METAVAR,
+                                        help=MODEL_HELP + " Default: real (rendered while the real-trained file is not installed)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Annotated video (.mp4; .m4v, .mov, .avi, .mkv also work). Omit to skip drawing."),
     csv: Path = typer.Option(Path("tips.csv"), "--csv", help="Per-frame CSV output."),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion), 'space_vector' (profile, weighting) and 'tracks' (hold_s, gate_px, confirm_frames, merge_px) sections."),
@@ -76,9 +81,10 @@ def track(
     threads = _bounded_threads(threads)
     cfg_data = _load_config(config) if config is not None else {}
     perception, sv, tracks = _parameters(cfg_data, config, otsu, {"r_px": r_px, "R_px": R_px, "v_max": v_max}, hold)
-    _check_outputs(input, model, config, csv, out)
+    model_path = resolve_model_option(model)
+    _check_outputs(input, model_path, config, csv, out)
     try:
-        detector = load_detector(model, conf=conf, threads=threads, spin=spin, agnostic=not class_nms)
+        detector = load_detector(model_path, conf=conf, threads=threads, spin=spin, agnostic=not class_nms)
         source = open_source(input, fps=fps, max_frames=max_frames)
     except (ModelLoadError, SourceError) as exc:
         fail(str(exc))
@@ -104,6 +110,23 @@ def track(
         f"{summary.bad_frames} unreadable) "
         f"in {summary.wall_s:.1f} s = {summary.fps:.1f} frames/s → {csv}" + (f", {out}" if out else "")
     ), soft_wrap=True)
+
+
+def resolve_model_option(spec: str | None, default: str = "real", option: str = "--model") -> Path:
+    """The detector file of ``--model`` (a name or a path), ``default`` when it is omitted.
+
+    A missing default real-trained model falls back to the rendered one with a one-line
+    warning; a named model that is not installed is a one-line error.
+    """
+    from scopepilot.vision.model_names import ModelNameError, resolve_model
+
+    try:
+        choice = resolve_model(spec, default)
+    except ModelNameError as exc:
+        fail(f"{option}: {exc}")
+    if choice.fallback is not None:
+        warn(choice.fallback)
+    return choice.path
 
 
 def _check_numbers(fps: float, hfov_deg: float) -> None:
@@ -217,13 +240,12 @@ def _with_profile_options(sv, options: dict[str, float | None]):
     return sv.model_copy(update={"profile": profile})
 
 
-def _check_outputs(input: str, model: Path | None, config: Path | None, csv: Path, out: Path | None) -> None:
+def _check_outputs(input: str, model: Path, config: Path | None, csv: Path, out: Path | None) -> None:
     """Refuse, before any work, an output that is an input, a folder, read-only, or the other output."""
     from scopepilot.outputs import OutputError, check_output_file
-    from scopepilot.vision import SHIPPED_MODEL
     from scopepilot.vision.sources import input_files
 
-    inputs = [*input_files(input), model or SHIPPED_MODEL, *([config] if config is not None else [])]
+    inputs = [*input_files(input), model, *([config] if config is not None else [])]
     try:
         check_output_file(csv, "--csv", inputs=inputs)
         if out is not None:

@@ -71,7 +71,7 @@ def train(
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
     if not resume and model.endswith(".onnx"):
-        model = str(_weights_from_onnx(Path(model), out))
+        model = str(_weights_from_onnx(Path(model), out, data, imgsz))
     if resume:
         cfg = out / "weights" / "last.pt"
         if not cfg.is_file():
@@ -99,18 +99,28 @@ def train(
     console.print(f"val: precision {m['precision']:.3f}  recall {m['recall']:.3f}  mAP50 {m['mAP50']:.3f}  mAP50-95 {m['mAP50-95']:.3f}")
 
 
-def _weights_from_onnx(onnx_file: Path, out: Path) -> Path:
-    """A float ONNX detector as a checkpoint to fine-tune from (``OUT.start.pt`` beside the run folder)."""
-    from scopepilot.vision.checkpoint_from_onnx import checkpoint_from_onnx
+#: training images that calibrate the BatchNorm statistics of weights recovered from ONNX
+CALIBRATION_IMAGES = 64
+
+
+def _weights_from_onnx(onnx_file: Path, out: Path, data: Path, imgsz: int) -> Path:
+    """A float ONNX detector as a checkpoint to fine-tune from (``OUT.start.pt`` beside the run folder),
+    its BatchNorms calibrated on training images so that fine-tuning starts from the exported network."""
+    from scopepilot.vision.checkpoint_from_onnx import calibrate_batchnorm, checkpoint_from_onnx
+    from scopepilot.vision.evaluation import split_images
     from scopepilot.vision.ultralytics_detector import resolve_model_config
 
     if not onnx_file.is_file():
         fail(f"--model: ONNX file '{onnx_file}' not found")
     start = out.parent / f"{out.name}.start.pt"  # outside the run folder, which Ultralytics rewrites
     try:
-        return checkpoint_from_onnx(onnx_file, resolve_model_config("scopepilot-nano"), start)
-    except ValueError as exc:
+        checkpoint_from_onnx(onnx_file, resolve_model_config("scopepilot-nano"), start)
+        images = split_images(data, "train")
+        step = max(1, len(images) // CALIBRATION_IMAGES)
+        calibrate_batchnorm(start, images[::step][:CALIBRATION_IMAGES], imgsz)
+    except (ValueError, FileNotFoundError) as exc:
         fail(f"--model: {exc}")
+    return start
 
 
 def _check_run_folder(out: Path, data: Path, model_file: Path) -> None:

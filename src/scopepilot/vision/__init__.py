@@ -2,8 +2,11 @@
 
 Entry points
 ------------
-- :func:`load_detector` — the ONNX detector, the shipped model when no path is given.
+- :func:`load_detector` — the ONNX detector, the render-trained model when no path is given.
 - :class:`TipPipeline` — detector + Algorithm B + fusion for one frame.
+- :func:`scopepilot.vision.model_names.resolve_model` — what ``--model real|rendered|synthetic|PATH``
+  means; the commands that read real video (``track``, ``stats`` on video, ``real-demo``) default
+  to :data:`REAL_MODEL`, the simulator's vision loop to :data:`SHIPPED_MODEL`.
 """
 
 from __future__ import annotations
@@ -27,6 +30,13 @@ FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-320x416-int8.
 #: the shipped weights at 384×512 in float, the file the default is quantized from: the reference,
 #: and the choice on an x86 CPU without VNNI, where ONNX Runtime's int8 kernels may saturate
 FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512-float.onnx"
+#: The detector trained on real laparoscopic frames (m2cai16-tool-locations, ``vision/models/scopepilot-nano-real.md``):
+#: 256×416 input, int8, classes Grasper, Bipolar, Hook, Scissors, Clipper, Irrigator. The default of the
+#: commands that read real video; its weights carry the training data's CC BY-NC-SA 4.0 terms
+#: (:mod:`scopepilot.vision.licence`). Until the file is installed those commands fall back to SHIPPED_MODEL.
+REAL_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real.onnx"
+#: the real-trained weights in float, the file REAL_MODEL is quantized from (reference; CPUs without VNNI)
+REAL_FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real-float.onnx"
 
 
 def load_detector(
@@ -35,11 +45,17 @@ def load_detector(
 ) -> OnnxDetector:
     """The ONNX Runtime tip detector.
 
+    A model whose metadata holds a ``data_licence`` (weights trained on data under their own
+    terms, e.g. :data:`REAL_MODEL`) prints a one-line notice on stderr the first time one is
+    loaded in the process (:func:`scopepilot.vision.licence.notice_once`).
+
     Parameters
     ----------
     model_path : path, optional
         An Ultralytics ONNX export; the shipped ``scopepilot-nano.onnx`` (trained on rendered
-        endoscope views) when omitted.
+        endoscope views, :data:`SHIPPED_MODEL`) when omitted: the simulator's vision loop runs
+        on renders. Commands that read real video resolve their default with
+        :func:`scopepilot.vision.model_names.resolve_model` instead.
     conf, iou : float
         Confidence and NMS IoU thresholds.
     threads : int
@@ -55,12 +71,16 @@ def load_detector(
     ModelLoadError
         When the file is missing or is not a YOLO detection export.
     """
-    return OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads, spin=spin,
-                        agnostic=agnostic)
+    from scopepilot.vision.licence import notice_once
+
+    detector = OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads,
+                            spin=spin, agnostic=agnostic)
+    notice_once(detector)
+    return detector
 
 
 __all__ = [
     "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
-    "FAST_MODEL", "FLOAT_MODEL", "OnnxDetector", "PerceptionConfig", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
+    "FAST_MODEL", "FLOAT_MODEL", "OnnxDetector", "PerceptionConfig", "REAL_FLOAT_MODEL", "REAL_MODEL", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
     "fuse", "load_detector", "locate_tip",
 ]

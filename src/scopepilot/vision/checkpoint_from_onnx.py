@@ -7,7 +7,15 @@ with its BatchNorm (``W' = γ/σ·W``, ``b' = β − γ·μ/σ``), and keeps the
 every ``Conv`` block the exported weight and an *identity* BatchNorm: ``γ = 1``, ``β = b'``,
 running mean 0 and running variance ``1 − ε`` (so that ``σ = √(var + ε) = 1``). In
 evaluation mode the recovered network computes what the ONNX file computes (a test checks
-the raw outputs); in training the BatchNorm layers start from identity and learn again.
+the raw outputs).
+
+In *training* mode a BatchNorm normalizes by the batch's own statistics, so an identity
+BatchNorm would not keep the function: the fine-tuning would start from a different
+network. :func:`calibrate_batchnorm` therefore measures, on training images, the mean ``μ``
+and variance ``σ²`` of every convolution's output and sets ``running_mean = μ``,
+``running_var = σ²``, ``γ = √(σ² + ε)``, ``β = b' + μ``: the evaluation output is unchanged
+(exactly), and the training output matches it as far as a batch's statistics match the
+calibration set's.
 """
 
 from __future__ import annotations
@@ -89,3 +97,75 @@ def checkpoint_from_onnx(onnx_path: str | Path, model_yaml: str | Path, out_path
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ckpt, out)
     return out
+
+
+def _letterboxed(path: Path, size: int) -> np.ndarray:
+    """An image as Ultralytics trains on it: longest side ``size``, padded grey to a square, RGB, 0–1, CHW."""
+    import cv2  # noqa: PLC0415
+
+    img = cv2.imread(str(path))
+    if img is None:
+        raise ValueError(f"{path}: not an image")
+    h, w = img.shape[:2]
+    k = size / max(h, w)
+    img = cv2.resize(img, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_LINEAR)
+    out = np.full((size, size, 3), 114, np.uint8)
+    top, left = (size - img.shape[0]) // 2, (size - img.shape[1]) // 2
+    out[top:top + img.shape[0], left:left + img.shape[1]] = img
+    return out[:, :, ::-1].transpose(2, 0, 1).astype(np.float32) / 255.0
+
+
+def calibrate_batchnorm(checkpoint: str | Path, images: list[Path], imgsz: int, batch: int = 16) -> dict[str, int]:
+    """Give the identity BatchNorms of a recovered checkpoint the statistics of ``images`` (see the module docstring).
+
+    Parameters
+    ----------
+    checkpoint : path
+        A checkpoint written by :func:`checkpoint_from_onnx`; rewritten in place.
+    images : list of paths
+        Training images (a few dozen suffice).
+    imgsz : int
+        The training size (px), longest side.
+
+    Returns
+    -------
+    dict
+        ``{"layers": calibrated BatchNorm layers, "images": images used}``.
+    """
+    import torch  # noqa: PLC0415
+    from ultralytics.nn.modules.conv import Conv  # noqa: PLC0415
+
+    if not images:
+        raise ValueError("calibrate_batchnorm: no calibration images")
+    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    net = ckpt["model"].float().eval()
+    convs = [m for m in net.modules() if isinstance(m, Conv) and isinstance(m.bn, torch.nn.BatchNorm2d)]
+    sums = {id(m): [0.0, 0.0, 0] for m in convs}
+
+    def hook(module, inputs, output, key):
+        x = output.detach().double()
+        acc = sums[key]
+        acc[0] = acc[0] + x.sum(dim=(0, 2, 3))
+        acc[1] = acc[1] + (x * x).sum(dim=(0, 2, 3))
+        acc[2] += x.shape[0] * x.shape[2] * x.shape[3]
+
+    handles = [m.conv.register_forward_hook(lambda mod, i, o, key=id(m): hook(mod, i, o, key)) for m in convs]
+    with torch.no_grad():  # identity BatchNorms: this pass is the fused network, so the statistics are its own
+        for k in range(0, len(images), batch):
+            net(torch.from_numpy(np.stack([_letterboxed(p, imgsz) for p in images[k:k + batch]])))
+    for h in handles:
+        h.remove()
+    for m in convs:
+        total, total_sq, n = sums[id(m)]
+        mean = total / n
+        var = (total_sq / n - mean * mean).clamp_min(1e-12)
+        bn = m.bn
+        bias = bn.bias.detach().double()  # b' of the fused export
+        bn.running_mean.copy_(mean.float())
+        bn.running_var.copy_(var.float())
+        bn.weight.data.copy_(torch.sqrt(var + bn.eps).float())
+        bn.bias.data.copy_((bias + mean).float())
+    ckpt["model"] = net.half()
+    ckpt["batchnorm_calibrated_on"] = len(images)
+    torch.save(ckpt, checkpoint)
+    return {"layers": len(convs), "images": len(images)}

@@ -3,7 +3,9 @@
 The detector comes from a *factory*: a picklable callable returning an object with
 ``.detect(image_bgr) -> list[Detection]`` (``Detection.u, .v`` box centre px,
 ``.class_name``). Each worker calls the factory once, so detectors are never pickled.
-The default factory loads ``scopepilot.vision.load_detector`` lazily. A factory may
+The default factory loads ``scopepilot.vision.load_detector`` lazily, on the detector
+trained on real frames (``scopepilot.vision.REAL_MODEL``: recordings are real video), or the
+render-trained one with a warning while that file is not installed. A factory may
 define ``cache_key()`` so that cached results are redone when the detector changes.
 
 A video whose container declares more frames than can be decoded (truncated or corrupt,
@@ -35,7 +37,9 @@ class DefaultDetectorFactory:
     Parameters
     ----------
     model_path : str or None
-        Detector model file; None for the package's default model.
+        Detector model file; None for the default of real video
+        (:func:`scopepilot.vision.model_names.resolve_model`: the real-trained model, the
+        render-trained one while it is not installed).
     threads : int
         ONNX Runtime threads per worker. One by default: the engine already runs one
         worker per core, and more threads than cores slow every worker down. Not part
@@ -64,12 +68,23 @@ class DefaultDetectorFactory:
         path = self.model_path
         if path is None:
             try:
-                from scopepilot.vision import SHIPPED_MODEL
+                from scopepilot.vision.model_names import default_model_path
             except ImportError:
                 return "default:unavailable"
-            path = SHIPPED_MODEL
+            # the file the default resolves to: installing the real-trained model redoes the cache
+            path = default_model_path("real")
         p = Path(path)
         return f"{p.name}:{file_identity(p)}" if p.is_file() else f"missing:{p}"
+
+    def fallback(self) -> str | None:
+        """Why the default detector is not the real-trained one (one line), ``None`` when it is or a file was given."""
+        if self.model_path is not None:
+            return None
+        try:
+            from scopepilot.vision.model_names import resolve_model
+        except ImportError:
+            return None
+        return resolve_model(None, "real").fallback
 
     def __call__(self):
         try:
@@ -79,7 +94,11 @@ class DefaultDetectorFactory:
                 "video SOURCE needs the tip detector, but scopepilot.vision.load_detector "
                 f"cannot be imported ({e}); install scopepilot with its vision package, or "
                 "run `stats` on labels (EndoVis JSON, YOLO folder, track CSV) instead") from None
-        return load_detector(model_path=self.model_path, conf=self.conf, iou=self.iou,
+        from scopepilot.vision.model_names import default_model_path
+
+        # load_detector's own default is the simulator's (rendered); a video is real footage
+        path = self.model_path if self.model_path is not None else default_model_path("real")
+        return load_detector(model_path=path, conf=self.conf, iou=self.iou,
                              threads=self.threads, agnostic=self.agnostic)
 
     def __repr__(self) -> str:
@@ -115,8 +134,18 @@ def discover(source: Path, detector_factory) -> list[Unit]:
         raise SourceError(f"SOURCE {source}: no video files ({', '.join(VIDEO_EXTS)}) found")
     root = source.parent if source.is_file() else source
     factory = detector_factory or DefaultDetectorFactory()
+    _warn_fallback(factory)
     return [Unit(kind="video", path=str(f), name=str(f.relative_to(root)),
                  frames_hint=frame_count(f), detector_factory=factory) for f in files]
+
+
+def _warn_fallback(factory) -> None:
+    """Say once, in the process that finds the videos, when they run on the render-trained fallback."""
+    note = factory.fallback() if isinstance(factory, DefaultDetectorFactory) else None
+    if note is not None:
+        from scopepilot.vision.model_names import warn_once
+
+        warn_once(note)
 
 
 def read(unit: Unit, progress: Progress) -> TipRecords:
