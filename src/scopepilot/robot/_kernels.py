@@ -1,10 +1,11 @@
-"""Compiled kinematics kernels: D-H forward kinematics, Jacobian, closed-form UR-type IK.
+"""Compiled kinematics kernels: D-H forward kinematics, Jacobian, closed-form UR-type IK, LM IK.
 
 Written as plain loops over floats so that numba compiles them (``njit``); without
 numba the same functions run as ordinary Python, slower but identical. The control
 loop runs at 500 Hz on a real arm, which is why these are compiled.
 
 ``dh`` is the packed table of :class:`scopepilot.robot.dh.DHRobot`: rows α, a, d, offset.
+The IK kernels return a status code; :class:`scopepilot.robot.dh.IKSolution` names it.
 """
 
 from __future__ import annotations
@@ -187,9 +188,20 @@ ELBOW_SLACK = 1e-6
 IK_TOL = 1e-11
 
 
+#: why a closed-form branch failed (the ``status`` of :func:`_ik_branches`)
+BRANCH_OK = 0
+BRANCH_SHOULDER = 1  # the wrist centre lies inside the cylinder of radius |d4| about joint 1: out of reach
+BRANCH_ELBOW = 2  # the elbow cannot span the distance (|cos θ3| > 1): out of reach
+BRANCH_WRIST_SINGULAR = 3  # next to θ5 = 0 the polished branch still misses the pose
+BRANCH_ELBOW_STRETCHED = 4  # next to a stretched elbow the polished branch still misses the pose
+BRANCH_LIMITS = 5  # the branch exists but a joint lies outside its limits
+
+
 @njit(cache=True)
-def ik_branches(dh, qlim, T, q_near):
-    """All 8 closed-form branches for a UR-type arm; returns (sols (8, 6), valid (8,))."""
+def _ik_branches(dh, qlim, T, q_near, status):
+    """All 8 closed-form branches for a UR-type arm; returns (sols (8, 6), valid (8,)).
+
+    ``status`` (8,) receives why each branch failed (``BRANCH_*``; 0 when valid)."""
     d1 = dh[2, 0]
     a2 = dh[1, 1]
     a3 = dh[1, 2]
@@ -203,6 +215,8 @@ def ik_branches(dh, qlim, T, q_near):
     wy = py - d6 * T[1, 2]
     rho = math.hypot(wx, wy)
     if rho < abs(d4) or rho == 0.0:
+        for k in range(8):
+            status[k] = BRANCH_SHOULDER
         return sols, ok
     psi = math.atan2(wy, wx)
     phi = math.asin(d4 / rho)
@@ -243,6 +257,7 @@ def ik_branches(dh, qlim, T, q_near):
             near = s5_abs < NEAR_SINGULAR or abs(c3) > 1.0 - NEAR_SINGULAR
             for i3 in range(2):
                 if abs(c3) > 1.0 + (ELBOW_SLACK if near else 1e-7):  # a little slack for a stretched elbow
+                    status[k] = BRANCH_ELBOW
                     k += 1
                     continue
                 cc3 = min(1.0, max(-1.0, c3))
@@ -258,17 +273,26 @@ def ik_branches(dh, qlim, T, q_near):
                 for j in range(6):
                     theta[j] -= dh[3, j]  # joint values from here on
                 good = not near or _polish(dh, T, theta) < IK_TOL
+                if not good:
+                    status[k] = BRANCH_WRIST_SINGULAR if s5_abs < NEAR_SINGULAR else BRANCH_ELBOW_STRETCHED
                 for j in range(6):
                     if not good:
                         break
                     qj = _wrap_near(theta[j], q_near[j], qlim[0, j], qlim[1, j])
                     if math.isnan(qj):
                         good = False
+                        status[k] = BRANCH_LIMITS
                         break
                     sols[k, j] = qj
                 ok[k] = good
                 k += 1
     return sols, ok
+
+
+@njit(cache=True)
+def ik_branches(dh, qlim, T, q_near):
+    """All 8 closed-form branches for a UR-type arm; returns (sols (8, 6), valid (8,))."""
+    return _ik_branches(dh, qlim, T, q_near, np.zeros(8, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -288,6 +312,140 @@ def ik_nearest(dh, qlim, T, q_near):
     if best < 0:
         return sols[0], False
     return sols[best], True
+
+
+#: why an IK solve failed (the ``code`` of :func:`ik_solve` and :func:`ik_lm`); 0 is success
+IK_SUCCESS = 0
+IK_OUT_OF_REACH = 1
+IK_JOINT_LIMITS = 2
+IK_WRIST_SINGULAR = 3
+IK_ELBOW_STRETCHED = 4
+IK_NOT_FINITE = 5
+IK_NO_CONVERGENCE = 6
+
+
+@njit(cache=True)
+def pose_residual(dh, q, T):
+    """``(position, orientation)`` residual of the flange pose at ``q`` against ``T``: the distance
+    between the origins (m) and the angle of the rotation between the two frames (rad)."""
+    F = fkine(dh, q)
+    dx, dy, dz = T[0, 3] - F[0, 3], T[1, 3] - F[1, 3], T[2, 3] - F[2, 3]
+    # E = Fᵀ·T: angle = atan2(‖vee(E − Eᵀ)‖/2, (tr E − 1)/2), accurate for small and large angles
+    tr = 0.0
+    for c in range(3):
+        tr += F[0, c] * T[0, c] + F[1, c] * T[1, c] + F[2, c] * T[2, c]
+    e01 = F[0, 0] * T[0, 1] + F[1, 0] * T[1, 1] + F[2, 0] * T[2, 1]
+    e10 = F[0, 1] * T[0, 0] + F[1, 1] * T[1, 0] + F[2, 1] * T[2, 0]
+    e02 = F[0, 0] * T[0, 2] + F[1, 0] * T[1, 2] + F[2, 0] * T[2, 2]
+    e20 = F[0, 2] * T[0, 0] + F[1, 2] * T[1, 0] + F[2, 2] * T[2, 0]
+    e12 = F[0, 1] * T[0, 2] + F[1, 1] * T[1, 2] + F[2, 1] * T[2, 2]
+    e21 = F[0, 2] * T[0, 1] + F[1, 2] * T[1, 1] + F[2, 2] * T[2, 1]
+    s = 0.5 * math.sqrt((e21 - e12) ** 2 + (e02 - e20) ** 2 + (e10 - e01) ** 2)
+    return math.sqrt(dx * dx + dy * dy + dz * dz), math.atan2(s, 0.5 * (tr - 1.0))
+
+
+@njit(cache=True)
+def _finite_pose(T):
+    for r in range(4):
+        for c in range(4):
+            if not math.isfinite(T[r, c]):
+                return False
+    return True
+
+
+@njit(cache=True)
+def ik_solve(dh, qlim, T, q_near):
+    """The closed-form branch nearest ``q_near`` (as :func:`ik_nearest`), and why none was found.
+
+    Returns ``(q, code, n_valid, position_residual, orientation_residual)``: ``code`` is
+    ``IK_SUCCESS`` or the most specific failure (joint limits, then a singular branch whose
+    polish missed the pose, then out of reach); ``q`` is NaN on failure.
+    """
+    nan_q = np.full(6, np.nan)
+    if not _finite_pose(T):
+        return nan_q, IK_NOT_FINITE, 0, math.nan, math.nan
+    status = np.zeros(8, dtype=np.int64)
+    sols, ok = _ik_branches(dh, qlim, T, q_near, status)
+    best = -1
+    best_dist = math.inf
+    n_valid = 0
+    for k in range(8):
+        if ok[k]:
+            n_valid += 1
+            dist = 0.0
+            for j in range(6):
+                dist += (sols[k, j] - q_near[j]) ** 2
+            if dist < best_dist:
+                best_dist = dist
+                best = k
+    if best < 0:
+        code = IK_OUT_OF_REACH
+        for k in range(8):
+            if status[k] == BRANCH_LIMITS:
+                code = IK_JOINT_LIMITS
+        if code != IK_JOINT_LIMITS:
+            for k in range(8):
+                if status[k] == BRANCH_WRIST_SINGULAR:
+                    code = IK_WRIST_SINGULAR
+                elif status[k] == BRANCH_ELBOW_STRETCHED and code == IK_OUT_OF_REACH:
+                    code = IK_ELBOW_STRETCHED
+        return nan_q, code, 0, math.nan, math.nan
+    q = sols[best].copy()
+    rp, ro = pose_residual(dh, q, T)
+    return q, IK_SUCCESS, n_valid, rp, ro
+
+
+@njit(cache=True)
+def ik_lm(dh, qlim, T, q0, tol, max_iter):
+    """Levenberg–Marquardt IK for any 6-joint D-H arm, started from ``q0``.
+
+    Damping ``λ = E + 1e-12`` with ``E = ½‖e‖²`` of the pose error ``e`` of :func:`pose_error`
+    (Sugihara's choice: Gauss–Newton near the solution, gradient-like far from it); a step
+    is kept only if it lowers ``E`` (else ``λ`` grows tenfold). Converged when every
+    component of ``e`` is below ``tol`` (m, rad). Returns ``(q, code, iterations,
+    position_residual, orientation_residual)``; on success ``q`` is wrapped by 2π towards
+    ``q0`` inside the limits, on failure it is the last iterate.
+    """
+    q = q0.copy()
+    if not _finite_pose(T):
+        return q, IK_NOT_FINITE, 0, math.nan, math.nan
+    e = pose_error(dh, q, T)
+    E = 0.5 * float(e @ e)
+    it = 0
+    converged = np.max(np.abs(e)) < tol
+    A = np.empty((6, 6))
+    while not converged and it < max_iter:
+        it += 1
+        J = jacobian(dh, q)
+        g = J.T @ e
+        JtJ = J.T @ J
+        lam = E + 1e-12
+        stepped = False
+        for _ in range(30):
+            A[:, :] = JtJ
+            for j in range(6):
+                A[j, j] += lam
+            q_new = q + np.linalg.solve(A, g)
+            e_new = pose_error(dh, q_new, T)
+            E_new = 0.5 * float(e_new @ e_new)
+            if E_new < E:
+                q, e, E = q_new, e_new, E_new
+                stepped = True
+                break
+            lam *= 10.0
+        if not stepped:
+            break  # no step lowers the error: a local minimum (out of reach)
+        converged = np.max(np.abs(e)) < tol
+    rp, ro = pose_residual(dh, q, T)
+    if not converged:
+        return q, IK_NO_CONVERGENCE, it, rp, ro
+    out = np.empty(6)
+    for j in range(6):
+        qj = _wrap_near(q[j], q0[j], qlim[0, j], qlim[1, j])
+        if math.isnan(qj):
+            return q, IK_JOINT_LIMITS, it, rp, ro
+        out[j] = qj
+    return out, IK_SUCCESS, it, rp, ro
 
 
 @njit(cache=True)

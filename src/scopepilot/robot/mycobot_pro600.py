@@ -1,13 +1,13 @@
-"""Elephant Robotics myCobot Pro 600 (seed 000 Appendix D.1), DESIGN.md §3."""
+"""Elephant Robotics myCobot Pro 600 (seed 000 Appendix D.1), DESIGN.md §3: a :class:`URTypeRobot`."""
 
 from __future__ import annotations
 
 import math
 
-from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.dh import URTypeRobot
 
 
-class MyCobotPro600(DHRobot):
+class MyCobotPro600(URTypeRobot):
     """The 6-DOF arm of seed 000's AEHR, D-H table of Appendix D.1 (mm converted to m).
 
     ========  =========  ========  =========  ===========
@@ -26,6 +26,19 @@ class MyCobotPro600(DHRobot):
     J4 −260…80°, J5 ±168°, J6 ±174°), unverified on an arm: whether the vendor's
     zero matches the D-H zero must be checked on the real robot. The vendor gives
     no joint speed limit in the sources: 180°/s on every joint is assumed here.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> arm = MyCobotPro600()
+    >>> T = arm.fkine(arm.home)
+    >>> arm.ikine_a(T, arm.home).success
+    True
+    >>> q = np.array([-0.4, 2.9, 0.0, -0.5, 0.8, 3.1])   # J6 at 177.6°: every branch leaves a limit
+    >>> arm.limit_violations(q)[-1]
+    'joint 6 at 177.6° outside [-174°, 174°]'
+    >>> arm.ikine_a(arm.fkine(q), q).reason
+    'outside joint limits'
     """
 
     def __init__(self) -> None:

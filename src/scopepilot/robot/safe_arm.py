@@ -1,10 +1,21 @@
-"""The only path from a controller to a robot backend: measure, plan safely, execute."""
+"""The only path from a controller to a robot backend: measure, plan safely, execute.
+
+One control period, without carrying the arm's internals::
+
+    m    = arm.measure_state(psi_ref)              # joints → lens → the ScopeState a controller takes
+    cmd  = law(obs, m.scope, memory, camera, params)
+    plan = arm.execute_command(m, cmd, dt)         # safety layer → joint velocity → backend
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
-from scopepilot.robot.backend import RobotBackend
+from scopepilot.control.state import LensCommand, ScopeState
+from scopepilot.robot.backend import ArmState, RobotBackend
 from scopepilot.robot.rcm import LensState, RcmGeometry
 from scopepilot.robot.safety import MotionPlan, SafetyLayer, SafetyLimits, TissueSurface
 
@@ -13,12 +24,41 @@ class RcmViolation(RuntimeError):
     """The measured shaft has left the trocar point by more than the alarm distance."""
 
 
+@dataclass(frozen=True)
+class ArmMeasurement:
+    """One measurement of the arm: what a controller needs and what :meth:`SafeArm.execute_command` takes back.
+
+    Attributes
+    ----------
+    q : (6,) ndarray
+        Measured joints (rad).
+    lens : LensState
+        The lens pose, roll, insertion and RCM error derived from ``q`` (base frame, SI).
+    scope : ScopeState
+        The controllers' view of the same: camera orientation, shaft axis, insertion (m),
+        tissue distance along the shaft (m; ``inf`` without a tissue model), roll and ψ_ref (rad).
+    state : ArmState
+        The backend's sample: joint speeds, the controller's timestamp and its status flags.
+    """
+
+    q: np.ndarray
+    lens: LensState
+    scope: ScopeState
+    state: ArmState
+
+    @property
+    def tissue_distance(self) -> float:
+        """``r(θ, φ)``: RCM to tissue along the shaft (m)."""
+        return self.scope.tissue_distance
+
+
 class SafeArm:
     """A robot backend wrapped by the safety layer.
 
-    Each :meth:`step` reads the joints, derives the lens state from them (so a real
-    robot's tracking error and RCM error are fed back), asks the safety layer for a safe
-    joint target and sends the matching joint velocity to the backend.
+    Each step reads the joints, derives the lens state from them (so a real robot's
+    tracking error and RCM error are fed back), asks the safety layer for a safe joint
+    target and sends the matching joint velocity to the backend: :meth:`measure_state`
+    then :meth:`execute_command` (or the lower-level :meth:`measure` / :meth:`execute`).
 
     Parameters
     ----------
@@ -29,7 +69,22 @@ class SafeArm:
     limits : SafetyLimits
         Hard limits.
     tissue : TissueSurface, optional
-        Tissue model for the lens clearance.
+        Tissue model for the lens clearance, and the default tissue of :meth:`measure_state`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scopepilot.robot import RcmGeometry, SafetyLimits, SimulatedRobot, UR3
+    >>> ur3 = UR3()
+    >>> flange = ur3.fkine(ur3.home)
+    >>> geometry = RcmGeometry(p_rcm=flange[:3, 3] + 0.25 * flange[:3, 2], L=0.35)  # lens 0.10 m in
+    >>> arm = SafeArm(SimulatedRobot(ur3, ur3.home), geometry, SafetyLimits())
+    >>> m = arm.measure_state(psi_ref=0.0)
+    >>> round(m.scope.insertion, 6), m.scope.tissue_distance
+    (0.1, inf)
+    >>> plan = arm.execute_command(m, None, 0.002)     # no command: hold still (the roll is kept)
+    >>> bool(np.abs(plan.qd).max() < 1e-9), plan.cause
+    (True, None)
     """
 
     def __init__(self, backend: RobotBackend, geometry: RcmGeometry, limits: SafetyLimits,
@@ -38,13 +93,7 @@ class SafeArm:
         self.geometry = geometry
         self.safety = SafetyLayer(backend.model, geometry, limits, tissue)
 
-    def measure(self) -> tuple[np.ndarray, LensState]:
-        """Measured joints and the lens state derived from them.
-
-        Raises :class:`RcmViolation` (after stopping the arm) when the measured shaft has
-        left the trocar point by more than ``limits.rcm_alarm``.
-        """
-        q = self.backend.read_joints()
+    def _lens(self, q: np.ndarray) -> LensState:
         lens = self.geometry.lens_state(self.backend.model.fkine(q))
         if lens.rcm_error > self.safety.limits.rcm_alarm:
             self.backend.stop()
@@ -52,7 +101,39 @@ class SafeArm:
                 f"measured RCM error {lens.rcm_error * 1e3:.2f} mm exceeds the alarm "
                 f"{self.safety.limits.rcm_alarm * 1e3:.2f} mm: arm stopped"
             )
-        return q, lens
+        return lens
+
+    def measure(self) -> tuple[np.ndarray, LensState]:
+        """Measured joints and the lens state derived from them.
+
+        Raises :class:`RcmViolation` (after stopping the arm) when the measured shaft has
+        left the trocar point by more than ``limits.rcm_alarm``.
+        """
+        q = self.backend.read_joints()
+        return q, self._lens(q)
+
+    def measure_state(self, psi_ref: float = 0.0, tissue: TissueSurface | None = None) -> ArmMeasurement:
+        """Everything one control period needs, from one backend sample.
+
+        Parameters
+        ----------
+        psi_ref : float
+            Roll reference ψ_ref (rad), copied into the :class:`ScopeState`.
+        tissue : TissueSurface, optional
+            Tissue for ``r(θ, φ)`` (the distance from the RCM along the shaft); default the
+            tissue of the safety layer. Without either, ``tissue_distance`` is ``inf``.
+
+        Raises :class:`RcmViolation` (after stopping the arm) as :meth:`measure` does;
+        backend errors propagate (:class:`~scopepilot.robot.backend.BackendError`).
+        """
+        state = self.backend.read_state()
+        q = state.q
+        lens = self._lens(q)
+        tissue = tissue if tissue is not None else self.safety.tissue
+        r_tissue = tissue.distance_along(self.geometry.p_rcm, lens.z_eef) if tissue is not None else math.inf
+        scope = ScopeState(base_R_cam=lens.base_T_cam[:3, :3], z_eef=lens.z_eef, insertion=lens.insertion,
+                           tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
+        return ArmMeasurement(q=q, lens=lens, scope=scope, state=state)
 
     def execute(self, q: np.ndarray, lens: LensState, p_cam_dot: np.ndarray, dt: float,
                 psi_rate: float | None = None, psi_target: float | None = None) -> MotionPlan:
@@ -67,6 +148,17 @@ class SafeArm:
         plan = self.safety.plan(q, lens, lens.p_cam + np.asarray(p_cam_dot, dtype=float) * dt, psi_target, dt)
         self.backend.send_joint_velocity(plan.qd, dt)
         return plan
+
+    def execute_command(self, measured: ArmMeasurement, command: LensCommand | None, dt: float) -> MotionPlan:
+        """Execute a controller's :class:`LensCommand` for one period ``dt`` (s) from ``measured``.
+
+        ``command=None`` holds the lens still (zero velocity, roll kept): the safety layer
+        still plans the step, so a measured RCM error is still corrected.
+        """
+        if command is None:
+            return self.execute(measured.q, measured.lens, np.zeros(3), dt, psi_rate=0.0)
+        return self.execute(measured.q, measured.lens, command.p_cam_dot, dt, psi_target=command.psi_target,
+                            psi_rate=command.psi_rate)
 
     def step(self, p_cam_dot: np.ndarray, dt: float, psi_rate: float | None = None,
              psi_target: float | None = None) -> MotionPlan:

@@ -197,7 +197,8 @@ class SafetyLayer:
             pose = self.geometry.flange_pose(p, psi)
         except ValueError:
             return None
-        return self.robot.ikine(pose, q_now)
+        sol = self.robot.ikine_nearest(pose, q_now)
+        return sol.q if sol.success else None
 
     def _hold(self, q_now: np.ndarray, cause: str, **flags) -> MotionPlan:
         return MotionPlan(q_target=q_now.copy(), qd=np.zeros(6), fraction=0.0, cause=cause,

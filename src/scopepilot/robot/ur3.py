@@ -1,13 +1,13 @@
-"""Universal Robots UR3 (seed 001's arm), DESIGN.md §3."""
+"""Universal Robots UR3 (seed 001's arm), DESIGN.md §3: a :class:`URTypeRobot` (closed-form IK)."""
 
 from __future__ import annotations
 
 import math
 
-from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.dh import URTypeRobot
 
 
-class UR3(DHRobot):
+class UR3(URTypeRobot):
     """UR3 with Universal Robots' published standard D-H parameters.
 
     ========  =========  ==========  ========
@@ -31,6 +31,9 @@ class UR3(DHRobot):
     >>> T = arm.fkine(np.zeros(6))
     >>> np.round(T[:3, 3], 5).tolist()
     [-0.4569, -0.19425, 0.06655]
+    >>> sol = arm.ikine_a(arm.fkine(arm.home), arm.home)   # closed form, nearest branch
+    >>> sol.success, sol.branches, bool(np.allclose(sol.q, arm.home))
+    (True, 8, True)
     """
 
     def __init__(self) -> None:

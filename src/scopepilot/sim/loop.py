@@ -3,13 +3,12 @@ the safety layer plans joint motion, the simulated arm executes it (DESIGN.md §
 
 One control period of :meth:`ClosedLoopSimulator.run`, from image to joint command::
 
-    q, lens = self.arm.measure()                              # joints → flange (FK) → lens state, RCM error
-    R       = lens.base_T_cam[:3, :3]
-    cam_p   = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R    # instruments in the camera frame
+    m       = self.arm.measure_state(psi_ref)                 # joints → flange (FK) → lens, RCM error, ScopeState
+    R       = m.lens.base_T_cam[:3, :3]
+    cam_p   = (tips_world[k] - m.lens.base_T_cam[:3, 3]) @ R  # instruments in the camera frame
     uv      = cam.project(cam_p)                              # what the scope sees (NaN behind the lens)
-    cmd     = law(obs, scope, memory, cam, params)            # pure controller → lens velocity + roll
-    plan    = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
-                                                              # safety layer → joint velocity → backend
+    cmd     = law(obs, m.scope, memory, cam, params)          # pure controller → lens velocity + roll
+    plan    = self.arm.execute_command(m, cmd, dt)            # safety layer → joint velocity → backend
 """
 
 from __future__ import annotations
@@ -23,7 +22,7 @@ import numpy as np
 
 from scopepilot.control.registry import control_law
 from scopepilot.control.space_vector import tracking_weights
-from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
+from scopepilot.control.state import ControllerMemory, TipObservation
 from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.rcm import wrap_angle
 from scopepilot.robot.registry import get_robot
@@ -56,14 +55,14 @@ def initial_joints(scenario: Scenario, robot: DHRobot) -> np.ndarray:
             raise ScenarioError("initial_joints_deg: these joints do not give initial_flange_pose on robot "
                                 f"{robot.name}")
         return q
-    q = robot.ikine(T, robot.home)
-    if q is None:
+    sol = robot.ikine_nearest(T, robot.home)
+    if not sol.success:
         raise ScenarioError(
             f"initial_flange_pose: out of reach or outside the joint limits of robot {robot.name} "
-            f"(flange at {np.round(np.asarray(T[:3, 3]) * 1e3, 1).tolist()} mm); use another robot or "
-            "an adapted scenario file"
+            f"(flange at {np.round(np.asarray(T[:3, 3]) * 1e3, 1).tolist()} mm; IK: {sol.reason}); use another "
+            "robot or an adapted scenario file"
         )
-    return q
+    return sol.q
 
 
 def _warning_intervals(times: np.ndarray, flags: np.ndarray, causes: list[str | None], dt: float) -> list[str]:
@@ -166,8 +165,7 @@ class ClosedLoopSimulator:
         """One planning step on a throw-away arm: numba compiles the kinematics once per
         install, and that must not be timed as part of the first run's real-time factor."""
         arm = SafeArm(SimulatedRobot(self.robot, self.q0), self.geometry, self.scenario.safety, tissue=self.tissue)
-        q, lens = arm.measure()
-        arm.execute(q, lens, np.zeros(3), self.scenario.dt, psi_rate=0.0)
+        arm.execute_command(arm.measure_state(self.scenario.psi_ref), None, self.scenario.dt)
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
         """Simulate; ``progress(done, total)`` is called about a hundred times.
@@ -188,7 +186,6 @@ class ClosedLoopSimulator:
         law = self.law
         weighting = params.tracking.weighting
         psi_ref = sc.psi_ref
-        rcm = self.geometry.p_rcm
 
         ts = new_timeseries(times, tips_world)
         causes: list[str | None] = [None] * n
@@ -200,21 +197,19 @@ class ClosedLoopSimulator:
         wall0 = time.perf_counter()
         try:
             for k in range(n):
-                q, lens = self.arm.measure()
+                m = self.arm.measure_state(psi_ref)
+                q, lens = m.q, m.lens
                 R = lens.base_T_cam[:3, :3]
                 cam_p = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R
                 z = cam_p[:, 2]
                 uv = cam.project(cam_p)  # NaN for tips behind the lens: the scope cannot see them
                 seen = z > 0
                 obs = TipObservation(uv=uv[seen], cam_p=cam_p[seen], priority=priority[seen])
-                r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
-                scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
-                                   tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
-                cmd = law(obs, scope, memory, cam, params)
+                cmd = law(obs, m.scope, memory, cam, params)
                 memory = cmd.memory
-                plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target, psi_rate=cmd.psi_rate)
+                plan = self.arm.execute_command(m, cmd, dt)
 
-                record_step(ts, causes, k, q, lens, plan, r_tissue, uv, z, cam, psi_ref, cmd, memory)
+                record_step(ts, causes, k, q, lens, plan, m.tissue_distance, uv, z, cam, psi_ref, cmd, memory)
                 if obs.count:
                     ts["d_obj"][k] = tracking_weights(obs.priority, obs.confidence, obs.count, weighting) @ z[seen]
                 done = k + 1

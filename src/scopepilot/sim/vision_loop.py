@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from scopepilot.control.state import ControllerMemory, ScopeState, TipObservation
+from scopepilot.control.state import ControllerMemory, TipObservation
 from scopepilot.render.labels import VISIBLE, tip_labels
 from scopepilot.render.optics import OpticsConfig, apply_optics
 from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception
@@ -124,7 +124,6 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         cam = self.camera
         params, law = self.params, self.law
         psi_ref = sc.psi_ref
-        rcm = self.geometry.p_rcm
         ts = new_timeseries(times, tips_world)
         ts["held"] = np.zeros(n, dtype=bool)
         ts["detections"] = np.zeros(n, dtype=int)
@@ -155,7 +154,8 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             with EndoscopeRenderer(self.scene, cam) as renderer:
                 for k in range(n):
                     t = times[k]
-                    q, lens = self.arm.measure()
+                    m = self.arm.measure_state(psi_ref)
+                    q, lens = m.q, m.lens
                     T = lens.base_T_cam
                     R = T[:3, :3]
                     cam_p = (tips_world[k] - T[:3, 3]) @ R
@@ -196,22 +196,18 @@ class VisionLoopSimulator(ClosedLoopSimulator):
                         next_frame = frames * period
                     while pending and pending[0][0] <= t + 1e-12:
                         current = pending.pop(0)[1]
-                    r_tissue = self.tissue.distance_along(rcm, lens.z_eef)
-                    scope = ScopeState(base_R_cam=R, z_eef=lens.z_eef, insertion=lens.insertion,
-                                       tissue_distance=r_tissue, psi=lens.psi, psi_ref=psi_ref)
                     if current is not None and current.count:
                         obs = TipObservation(uv=current.uv, cam_p=None, confidence=current.confidence)
-                        cmd = law(obs, scope, memory, cam, params)
+                        cmd = law(obs, m.scope, memory, cam, params)
                         memory = cmd.memory
-                        plan = self.arm.execute(q, lens, cmd.p_cam_dot, dt, psi_target=cmd.psi_target,
-                                                psi_rate=cmd.psi_rate)
+                        plan = self.arm.execute_command(m, cmd, dt)
                         ts["detections"][k] = current.count - current.held
                         ts["tips_held"][k] = current.held
                     else:  # nothing detected (or no frame yet): the camera holds still
                         cmd = None
-                        plan = self.arm.execute(q, lens, np.zeros(3), dt, psi_rate=0.0)
+                        plan = self.arm.execute_command(m, None, dt)
                         ts["held"][k] = True
-                    record_step(ts, causes, k, q, lens, plan, r_tissue, uv_true, z, cam, psi_ref, cmd, memory)
+                    record_step(ts, causes, k, q, lens, plan, m.tissue_distance, uv_true, z, cam, psi_ref, cmd, memory)
                     ts["d_obj"][k] = float(np.mean(z[z > 0])) if np.any(z > 0) else np.nan
                     done = k + 1
                     if progress is not None and (done % every == 0 or done == n):
