@@ -7,6 +7,9 @@ BIN    := $(VENV)/bin
 # a large install).
 CORE   := $(VENV)/.installed-render
 STAMP  := $(VENV)/.installed-test
+# The operator console is tested in a real headless browser: Debian's chromium and its driver
+# (never a driver download). Installed with apt-get when missing (CI runs as root).
+BROWSER := /usr/bin/chromedriver
 
 .PHONY: install demo demo-real test bench eval-detector clean
 
@@ -21,6 +24,10 @@ $(CORE): pyproject.toml | $(VENV)/bin/python
 $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $@
+
+$(BROWSER):
+	@command -v apt-get >/dev/null || { echo "install chromium and chromium-driver (Debian) for the console's browser test"; exit 1; }
+	(apt-get install -y -q chromium chromium-driver >/dev/null 2>&1 || (apt-get update -q >/dev/null && apt-get install -y -q chromium chromium-driver >/dev/null))
 
 install: $(STAMP)
 
@@ -37,7 +44,7 @@ demo-real: $(CORE)
 	$(BIN)/scopepilot real-demo --frames $(M2CAI16) --video v07 --labels $(M2CAI16)/Annotations --out runs/real-demo
 
 ## test: install what the tests need and run them
-test: $(STAMP)
+test: $(STAMP) $(BROWSER)
 	$(BIN)/python -m pytest
 
 ## bench: speed figures (controller step, IK against roboticstoolbox, simulation real-time factor)
