@@ -63,6 +63,8 @@ def train(
     flipud: float = typer.Option(0.0, "--flipud", min=0.0, max=1.0, help="Probability of an up-down flip per training image (left-right flips stay at 0.5): a rolled scope shows instruments pointing any way."),
     save_epochs: bool = typer.Option(False, "--save-epochs", help="Also keep each epoch's weights as weights/epoch0.pt, epoch1.pt, ... (counted from 0), e.g. for `scopepilot average`."),
     real_optics: bool = typer.Option(False, "--real-optics", help="Augment every training image with real laparoscopic optics: specular glints, smoke, blood, blur, colour and exposure shifts, the scope's circular border."),
+    lr0: Optional[float] = typer.Option(None, "--lr0", min=1e-6, max=1.0, help="Initial learning rate; default 4e-4 (AdamW) for a .pt or .onnx model, Ultralytics' choice for a yaml."),
+    nominal_batch: int = typer.Option(64, "--nominal-batch", min=1, help="Ultralytics' nbs: gradients of nominal-batch/batch batches are summed per optimizer step; --nominal-batch equal to --batch gives one step per batch (4x the updates of the default at batch 16)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the interrupted run in --out from its weights/last.pt (saved every epoch), with the settings it was started with: a long CPU run trains in chunks that survive being cut off."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import resolve_model_config
@@ -90,7 +92,7 @@ def train(
         try:
             result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
                                  export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs,
-                                 real_optics=real_optics, resume=resume,
+                                 real_optics=real_optics, resume=resume, lr0=lr0, nominal_batch=nominal_batch,
                                  on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
         except (ImportError, RuntimeError) as exc:  # the training extra is not installed
             fail(str(exc))

@@ -83,6 +83,8 @@ def train(
     save_epochs: bool = False,
     real_optics: bool = False,
     resume: bool = False,
+    lr0: float | None = None,
+    nominal_batch: int = 64,
 ) -> TrainResult:
     """Train a detector from a model yaml (random init, offline) and export it to ONNX.
 
@@ -118,6 +120,12 @@ def train(
     real_optics : bool, optional
         Add the augmentations of real laparoscopic optics (:mod:`scopepilot.vision.real_optics`:
         glints, smoke, blood, blur, colour, the circular border) to every training image.
+    lr0 : float, optional
+        Initial learning rate; default ``FINETUNE_LR0`` for a ``.pt`` model, Ultralytics' choice otherwise.
+    nominal_batch : int, optional
+        Ultralytics' ``nbs``: gradients are accumulated over ``nominal_batch / batch`` batches
+        per optimizer step (64 / 16: 4). On a CPU, where batches are small and epochs few, a
+        nominal batch equal to ``batch`` gives 4× as many updates for the same computation.
     resume : bool, optional
         Continue the interrupted run in ``out_dir`` from its ``weights/last.pt`` (saved after
         every epoch) with the settings it was started with; ``model``, ``epochs`` and the other
@@ -137,6 +145,8 @@ def train(
     cfg = last if resume else resolve_model_config(model)
     finetune = cfg.suffix == ".pt"
     schedule = dict(optimizer=FINETUNE_OPTIMIZER, lr0=FINETUNE_LR0, warmup_epochs=0.0) if finetune else {}
+    if lr0 is not None:
+        schedule.update(optimizer=FINETUNE_OPTIMIZER if finetune else "AdamW", lr0=lr0)
     import ultralytics.utils.torch_utils as ul_torch  # noqa: PLC0415
 
     # select_device() sets torch's threads from this module constant (cores - 1) for CPU training
@@ -158,6 +168,7 @@ def train(
             device="cpu", pretrained=finetune, amp=False, plots=False, seed=seed, deterministic=True,
             project=str(out.parent), name=out.name, exist_ok=True, verbose=False,
             close_mosaic=max(1, epochs // 4), cache="ram", flipud=flipud, save_period=1 if save_epochs else -1,
+            nbs=nominal_batch,
             **schedule,
         )
     best = out / "weights" / "best.pt"
