@@ -13,6 +13,7 @@ from scopepilot.cli import train as _train  # noqa: F401  (registers `train`, `m
 from scopepilot.cli import export as _export  # noqa: F401  (registers `export`, `average`, `quantize`)
 from scopepilot.cli import dataset as _dataset  # noqa: F401  (registers `dataset render`)
 from scopepilot.cli import real_demo as _real_demo  # noqa: F401  (registers `real-demo`)
+from scopepilot.cli import replay as _replay  # noqa: F401  (registers `replay`)
 
 
 def main() -> None:
