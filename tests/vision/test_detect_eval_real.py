@@ -6,7 +6,6 @@ figures are checked against the CSV that ``scopepilot track --hold 0`` writes on
 frames, recounted here from the definitions.
 """
 
-import csv
 import json
 import math
 from collections import defaultdict
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from track_csv_rows import track_csv_frames
 from scopepilot.cli import app
 from scopepilot.vision import SYNTHETIC_MODEL, Detection, OnnxDetector
 from scopepilot.vision.evaluation import evaluate_class_agnostic, evaluate_detector
@@ -64,18 +64,6 @@ def instrument_boxes(root: Path, i: int, excluded=("SpecimenBag",)) -> list[tupl
             if NAMES[int(c)] not in excluded:
                 boxes.append(((cx - bw / 2) * w, (cy - bh / 2) * h, (cx + bw / 2) * w, (cy + bh / 2) * h))
     return boxes
-
-
-def track_csv_frames(path: Path) -> dict[int, tuple[list[tuple[float, float]], tuple[float, float] | None]]:
-    """Per frame of a track CSV: its tips (the rows' ``u_px, v_px``) and fused point (``track_*``)."""
-    frames = defaultdict(lambda: ([], None))
-    for row in csv.DictReader(path.open()):
-        tips, _ = frames[int(row["frame"])]
-        if int(row["n_tips"]):
-            tips.append((float(row["u_px"]), float(row["v_px"])))
-        fused = (float(row["track_u_px"]), float(row["track_v_px"])) if row["track_u_px"] else None
-        frames[int(row["frame"])] = (tips, fused)
-    return dict(frames)
 
 
 def recount(tips, boxes, fused, centre) -> dict[str, int]:

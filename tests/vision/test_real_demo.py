@@ -9,7 +9,6 @@ import csv
 import re
 import shutil
 import xml.etree.ElementTree as ET
-from collections import defaultdict
 from pathlib import Path
 
 import cv2
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from track_csv_rows import track_csv_frames
 from scopepilot.cli import app
 from scopepilot.vision.tip_metrics import FrameTips, tip_metrics
 from scopepilot.vision.synthetic import render_frame
@@ -88,18 +88,6 @@ def _video_frames(path: Path) -> list[np.ndarray]:
     return frames
 
 
-def _csv_frames(path: Path) -> dict[int, tuple[list[tuple[float, float]], tuple[float, float] | None]]:
-    """Per frame: the rows' tips and the fused point, read here without scopepilot."""
-    frames: dict = defaultdict(lambda: ([], None))
-    for row in csv.DictReader(path.open()):
-        tips, _ = frames[int(row["frame"])]
-        if int(row["n_tips"]):
-            tips.append((float(row["u_px"]), float(row["v_px"])))
-        fused = (float(row["track_u_px"]), float(row["track_v_px"])) if row["track_u_px"] else None
-        frames[int(row["frame"])] = (tips, fused)
-    return dict(frames)
-
-
 def _xml_boxes(xml: Path) -> np.ndarray:
     """The instrument boxes of one XML, clipped to the frame, SpecimenBag left out."""
     boxes = []
@@ -120,7 +108,7 @@ def test_the_clip_and_the_annotated_video_hold_every_selected_frame_at_its_size(
 
 
 def test_the_csv_has_every_frame_and_frames_csv_names_its_image(demo):
-    assert sorted(_csv_frames(demo / "tips.csv")) == list(range(len(FRAME_NUMBERS)))
+    assert sorted(track_csv_frames(demo / "tips.csv")) == list(range(len(FRAME_NUMBERS)))
     rows = list(csv.DictReader((demo / "frames.csv").open()))
     assert [r["file"] for r in rows] == [f"{VIDEO}_{f:06d}.jpg" for f in FRAME_NUMBERS]
     assert float(rows[1]["recording_time_s"]) == pytest.approx(200 / 25)
@@ -138,7 +126,7 @@ def test_the_page_names_the_frames_licence_and_shows_the_stills(demo):
 
 
 def test_the_figures_of_the_page_are_the_tip_metrics_of_the_csv(demo, data):
-    rows = _csv_frames(demo / "tips.csv")
+    rows = track_csv_frames(demo / "tips.csv")
     frames = []
     for i, f in enumerate(FRAME_NUMBERS):
         xml = data / "Annotations" / f"{VIDEO}_{f:06d}.xml"
