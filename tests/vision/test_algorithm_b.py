@@ -157,3 +157,169 @@ def test_metal_channel_spans_0_to_255_and_ranks_grey_above_saturated_colour():
     assert g[0] == 0 and g[1] == 255  # pure red, the most saturated, and white: the ends of the range
     assert g[3] > g[4] > g[0]  # dark grey above red tissue, though its min channel is barely higher
     assert gray_image(px, "min_rgb")[0].tolist() == [0, 255, 0, 70, 60]
+
+
+# --- specular-glint rejection (issue 16): real jaws are grey metal on red tissue, with glints ---
+
+TISSUE_BGR = (60, 60, 180)  # red tissue: HSV S = 170, V = 180
+JAW_BGR = (118, 120, 126)  # grey metal: S ≈ 16
+#: a setting with the glint rejection on, written out so these tests do not move with a refit
+GLINT_CFG = AlgorithmBConfig(channel="achroma", threshold="fixed", tr_min=192, k_size=3, ra_max=1.0,
+                             glint_reject=True, glint_v_min=235, glint_s_max=50, glint_dilate=2,
+                             max_glint_share=0.6, min_share=0.05)
+
+
+def _tissue(h=120, w=160, seed=0):
+    """Red tissue with a little texture (gray levels ±8), H×W×3 BGR."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = TISSUE_BGR
+    return np.clip(img.astype(int) + rng.integers(-8, 9, (h, w, 1)), 0, 255).astype(np.uint8)
+
+
+def _glint(img, centre, radius):
+    """A specular highlight: a white disc with a pale pink fringe 2 px wide (BGR, in place)."""
+    cv2.circle(img, centre, radius + 2, (200, 205, 250), -1)
+    cv2.circle(img, centre, radius, (252, 252, 252), -1)
+
+
+def _jaw_frame(with_glint=True):
+    img = _tissue()
+    img[40:80, 30:110] = JAW_BGR  # jaw 80×40 px, centroid (69.5, 59.5)
+    if with_glint:
+        _glint(img, (50, 55), 6)  # on the jaw, off its centre: removing it must not move the barycenter
+    return img
+
+
+JAW_BOX = Detection(70, 60, 120, 70, 0.9, 0, "Grasper")
+
+
+@pytest.mark.parametrize("cfg", [GLINT_CFG, AlgorithmBConfig.real()], ids=["written-out", "real"])
+def test_grey_jaw_with_a_glint_keeps_its_tip_on_the_jaw(cfg):
+    img = _jaw_frame()
+    e = locate_tip(img, JAW_BOX, cfg)
+    assert not e.rejected and e.reason == "" and not e.low_quality
+    # the removed glint leaves a hole that the filled contour closes: the centroid stays the jaw's
+    assert (e.u, e.v) == (pytest.approx(69.5, abs=1.5), pytest.approx(59.5, abs=1.5))
+    assert 40 <= round(e.v) < 80 and 30 <= round(e.u) < 110  # on jaw pixels
+    assert e.glint_share > 0  # the glint was seen and removed
+
+
+@pytest.mark.parametrize("cfg", [GLINT_CFG, AlgorithmBConfig.real()], ids=["written-out", "real"])
+def test_a_glint_alone_on_tissue_gives_no_tip(cfg):
+    img = _tissue(seed=1)
+    _glint(img, (80, 60), 14)
+    box = Detection(80, 60, 60, 60, 0.9, 0, "Grasper")
+    # the seed's setting takes the glint for metal: its tip sits on the glint
+    seed = locate_tip(img, box)
+    assert not seed.rejected and np.hypot(seed.u - 80, seed.v - 60) < 2
+    e = locate_tip(img, box, cfg)
+    assert e.rejected and e.reason in ("specular", "no_instrument")
+
+
+def test_rejection_reasons():
+    img = _tissue(seed=2)
+    _glint(img, (80, 60), 14)
+    box = Detection(80, 60, 60, 60, 0.9, 0, "Grasper")
+    only_glints = GLINT_CFG.model_copy(update={"min_share": 0.0})  # only the specular rule can reject
+    e = locate_tip(img, box, only_glints)
+    assert e.rejected and e.reason == "specular" and e.glint_share > 0.6
+    bare = locate_tip(_tissue(seed=3), box, GLINT_CFG)  # nothing segmented at all
+    assert bare.rejected and bare.reason == "no_instrument" and bare.share == 0
+    outside = locate_tip(img, Detection(-50, -50, 10, 10, 0.9, 0, "Grasper"), GLINT_CFG)
+    assert outside.rejected and outside.reason == "no_instrument"
+
+
+def test_otsu_leaves_specular_pixels_out_of_its_histogram():
+    # a dim jaw on dark tissue with a large glint: Otsu over all pixels splits glint from the
+    # rest and the tip lands on the glint; over the non-specular pixels it splits jaw from tissue
+    img = _tissue()
+    img[:] = (40, 40, 110)
+    img[40:80, 30:110] = (90, 90, 95)
+    _glint(img, (70, 60), 9)
+    plain = AlgorithmBConfig(channel="min_rgb", threshold="otsu", k_size=1)
+    on_glint = locate_tip(img, JAW_BOX, plain)
+    assert np.hypot(on_glint.u - 70, on_glint.v - 60) < 2 and on_glint.area_px < 400
+    e = locate_tip(img, JAW_BOX, plain.model_copy(update={"glint_reject": True}))
+    assert e.area_px == pytest.approx(80 * 40, rel=0.02)  # the whole jaw, its glint hole filled
+    assert (e.u, e.v) == (pytest.approx(69.5, abs=0.5), pytest.approx(59.5, abs=0.5))
+
+
+def test_pipeline_drops_rejected_tips_and_keeps_the_seed_fallback_by_default():
+    from scopepilot.vision.pipeline import PerceptionConfig, TipPipeline
+
+    img = _jaw_frame()
+    _glint(img, (135, 20), 8)  # a glint on tissue, boxed by the detector as a tip
+    glint_box = Detection(135, 20, 40, 36, 0.8, 0, "Grasper")
+
+    class TwoBoxes:
+        def detect(self, image):
+            return [JAW_BOX, glint_box]
+
+    real = TipPipeline(TwoBoxes(), PerceptionConfig(algorithm_b=GLINT_CFG)).process(img)
+    assert len(real.detections) == 2 and len(real.tips) == 1
+    assert real.tips[0].detection == JAW_BOX
+    assert real.tracking_point.u == pytest.approx(real.tips[0].u)  # Eq. 14 over the jaw alone
+    seed = TipPipeline(TwoBoxes(), PerceptionConfig()).process(img)
+    assert len(seed.tips) == 2 and not any(t.rejected for t in seed.tips)
+
+
+def _seed_algorithm_b(image, det, k_size, tr_min, tr_max, ra_min, ra_max, otsu, channel):
+    """Algorithm B as it was before the glint rejection, written out: the defaults must give this."""
+    from scopepilot.vision.algorithm_b import gray_image
+
+    x1, y1, x2, y2 = det.xyxy
+    h, w = image.shape[:2]
+    x0, y0 = int(np.clip(np.floor(x1), 0, w)), int(np.clip(np.floor(y1), 0, h))
+    xe, ye = int(np.clip(np.ceil(x2), 0, w)), int(np.clip(np.ceil(y2), 0, h))
+    gray = gray_image(image[y0:ye, x0:xe], channel)
+    f = cv2.medianBlur(gray, k_size) if k_size > 1 else gray
+    mask = cv2.threshold(f, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)[1] if otsu else cv2.inRange(f, tr_min, tr_max)
+    cs, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    kept = [c for c in cs if ra_min < cv2.contourArea(c) / (det.w * det.h) < ra_max]
+    if not kept:
+        return det.u, det.v, True
+    region = np.zeros_like(mask)
+    cv2.drawContours(region, kept, -1, 255, thickness=cv2.FILLED)
+    m = cv2.moments(region, binaryImage=True)
+    return x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"], False
+
+
+def test_defaults_and_rendered_setting_give_the_seed_tips():
+    d, r = AlgorithmBConfig(), AlgorithmBConfig.rendered()
+    assert not d.glint_reject and d.min_share == 0 and not r.glint_reject and r.min_share == 0
+    img = _jaw_frame()
+    _glint(img, (135, 20), 8)
+    cases = [(fr.image, Detection(*t.box, 0.9, t.class_id, t.class_name)) for s in range(8)
+             for fr in [render_frame(s, gain=0.8)] for t in fr.instruments]
+    cases += [(img, JAW_BOX), (img, Detection(135, 20, 40, 36, 0.8, 0, "Grasper")), (img, Detection(5, 5, 30, 30, 0.8, 0, "g"))]
+    for image, det in cases:
+        for cfg, otsu, channel in ((d, False, "luma"), (r, True, "metal")):
+            e = locate_tip(image, det, cfg)
+            u, v, low = _seed_algorithm_b(image, det, cfg.k_size, cfg.tr_min, cfg.tr_max, cfg.ra_min, cfg.ra_max, otsu, channel)
+            assert not e.rejected and e.low_quality == low and (e.u, e.v) == (pytest.approx(u, abs=1e-9), pytest.approx(v, abs=1e-9))
+
+
+def test_achroma_channel_marks_grey_and_black_metal_not_tissue_nor_vignette():
+    from scopepilot.vision.algorithm_b import gray_image
+
+    px = np.array([[TISSUE_BGR, JAW_BGR, (40, 38, 36), (252, 252, 252), (3, 2, 9), (60, 190, 220)]], np.uint8)
+    g = gray_image(px, "achroma")[0]
+    assert g[1] > 230 and g[2] > 200 and g[3] > 250  # grey, dark grey-black, white
+    assert g[0] < 100 and g[5] < 100  # red tissue, yellow fat
+    assert g[4] == 0  # the scope's black vignette (V < dark_v): no metal
+
+
+@pytest.mark.parametrize("kwargs", [{"glint_v_min": 256}, {"glint_dilate": 16}, {"max_glint_share": 1.5},
+                                    {"min_share": -0.1}, {"channel": "hsv"}, {"min_share": float("nan")}])
+def test_config_rejects_bad_glint_parameters(kwargs):
+    with pytest.raises(ValidationError):
+        AlgorithmBConfig(**kwargs)
+
+
+def test_real_setting_is_a_valid_perception_config():
+    from scopepilot.vision.pipeline import PerceptionConfig
+
+    real = AlgorithmBConfig.real()
+    assert real.glint_reject and real.min_share > 0
+    assert PerceptionConfig.model_validate({"algorithm_b": real.model_dump(mode="json")}).algorithm_b == real

@@ -12,6 +12,7 @@ from scopepilot.cli import track as _track  # noqa: F401  (registers `track`)
 from scopepilot.cli import train as _train  # noqa: F401  (registers `train`, `make-tip-data`)
 from scopepilot.cli import export as _export  # noqa: F401  (registers `export`, `average`, `quantize`)
 from scopepilot.cli import dataset as _dataset  # noqa: F401  (registers `dataset render`)
+from scopepilot.cli import fit_algorithm_b as _fit_algorithm_b  # noqa: F401  (registers `fit-algorithm-b`)
 from scopepilot.cli import real_demo as _real_demo  # noqa: F401  (registers `real-demo`)
 from scopepilot.cli import replay as _replay  # noqa: F401  (registers `replay`)
 

@@ -31,7 +31,9 @@ class FrameResult:
     detections : list of Detection
         Tip regions from the detector.
     tips : list of TipEstimate
-        One barycenter per detection (same order).
+        One barycenter per detection (same order), less the ROIs Algorithm B rejected
+        (``TipEstimate.rejected``: mostly specular, or too little instrument; only with
+        ``glint_reject`` or ``min_share`` set).
     tracking_point : TrackingPoint or None
         Eq. 14 fusion; ``None`` when no tip counts (then ``v_track = 0``).
     tracked : TrackedTips or None
@@ -72,5 +74,7 @@ class TipPipeline:
         """
         image_bgr = validate_frame(image_bgr)
         detections = self.detector.detect(image_bgr)
-        tips = [locate_tip(image_bgr, d, self.config.algorithm_b) for d in detections]
+        # a rejected ROI (a glint, bare tissue) yields no tip: tracking its ROI centre would
+        # steer the scope towards the glint the detector mistook for a tip
+        tips = [t for t in (locate_tip(image_bgr, d, self.config.algorithm_b) for d in detections) if not t.rejected]
         return FrameResult(detections, tips, fuse(tips, self.config.fusion))
