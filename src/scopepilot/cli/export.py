@@ -89,6 +89,11 @@ def export(
         None, "--data-licence", metavar="TEXT",
         help="The licence of the training data, which the weights carry apart from scopepilot's MIT licence "
              "(one line, e.g. 'CC BY-NC-SA 4.0 (m2cai16-tool)'); written into the ONNX metadata as data_licence."),
+    algorithm_b: Optional[str] = typer.Option(
+        None, "--algorithm-b", metavar="seed|rendered|real",
+        help="The Algorithm B setting the file carries for its boxes (metadata scopepilot_algorithm_b), used by "
+             "track, stats and detect-eval unless a --config gives perception.algorithm_b: 'real' for weights "
+             "trained on real frames (glint rejection), 'rendered' for the rendered view, 'seed' for seed 000's."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import export_onnx
 
@@ -96,15 +101,31 @@ def export(
         fail(f"WEIGHTS: '{weights}' is not a .pt weights file")
     size = parse_imgsz(imgsz)
     licence = _data_licence(data_licence)
+    setting = _algorithm_b(algorithm_b)
     _check_out(out, [weights])
     try:
         with _written_whole(out) as tmp:
             export_onnx(weights, size, tmp)
             if licence is not None:  # inside the block: a file without its terms never reaches --out
                 _write_licence(tmp, licence)
+            if setting is not None:
+                from scopepilot.vision.model_settings import write_algorithm_b
+
+                write_algorithm_b(tmp, setting)
     except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
         fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     _report(out)
+
+
+def _algorithm_b(name: str | None):
+    """``--algorithm-b`` as a setting, ``None`` when not given; an unknown name is one error line."""
+    from scopepilot.vision.model_settings import PRESETS
+
+    if name is None:
+        return None
+    if name not in PRESETS:
+        fail(f"--algorithm-b: must be one of {', '.join(PRESETS)}, got {name!r}")
+    return PRESETS[name]()
 
 
 def _write_licence(path: Path, licence: str) -> None:

@@ -21,7 +21,7 @@ from scopepilot.yaml_files import YamlFileError, load_yaml
 console = Console(stderr=True)
 
 #: the sections a --config file may hold
-CONFIG_SECTIONS = ("perception", "space_vector", "tracks")
+CONFIG_SECTIONS = ("perception", "space_vector", "tracks", "scope")
 #: containers cv2.VideoWriter writes with the mp4v codec (any other name fails only at the first frame)
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".mkv")
 #: the command-line options that override fields of the speed profile
@@ -54,7 +54,7 @@ def track(
                                         help=MODEL_HELP + " Default: real (rendered while the real-trained file is not installed)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Annotated video (.mp4; .m4v, .mov, .avi, .mkv also work). Omit to skip drawing."),
     csv: Path = typer.Option(Path("tips.csv"), "--csv", help="Per-frame CSV output."),
-    config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion), 'space_vector' (profile, weighting) and 'tracks' (hold_s, gate_px, confirm_frames, merge_px) sections."),
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML with 'perception' (algorithm_b, fusion), 'space_vector' (profile, weighting), 'tracks' (hold_s, gate_px, confirm_frames, merge_px) and 'scope' (insertion, tissue_distance in m, roll_deg: the fixed scope state of the open loop) sections."),
     hold: Optional[float] = typer.Option(None, "--hold", help="Seconds a tip the detector misses is held (0: only each frame's tips); default: tracks.hold_s of --config, else 0.3."),
     conf: float = typer.Option(0.25, "--conf", min=0.0, max=1.0, help="Detector confidence threshold."),
     otsu: bool = typer.Option(False, "--otsu", help="Algorithm B with an automatic (Otsu) threshold instead of the fixed band tr_min..tr_max."),
@@ -81,6 +81,7 @@ def track(
     threads = _bounded_threads(threads)
     cfg_data = _load_config(config) if config is not None else {}
     perception, sv, tracks = _parameters(cfg_data, config, otsu, {"r_px": r_px, "R_px": R_px, "v_max": v_max}, hold)
+    scope = _scope(cfg_data, config)
     model_path = resolve_model_option(model)
     _check_outputs(input, model_path, config, csv, out)
     try:
@@ -98,7 +99,7 @@ def track(
         task = progress.add_task("frames", total=source.n_frames)
         try:
             summary = run_track(source, pipeline, csv, out, sv, math.radians(hfov_deg), mode,  # type: ignore[arg-type]
-                                on_frame=lambda i: progress.advance(task), tracks=tracks)
+                                on_frame=lambda i: progress.advance(task), tracks=tracks, scope=scope)
         except KeyboardInterrupt:
             console.print(f"[yellow]interrupted[/yellow]: rows so far are in {kept}")
             raise typer.Exit(130)
@@ -198,7 +199,7 @@ def _parameters(cfg_data: dict, config: Path | None, otsu: bool, profile_options
                 hold: float | None):
     """``(PerceptionConfig, SpaceVectorParams, TipTracks)`` from the config file, then the options over it."""
     from scopepilot.control.space_vector import SpaceVectorParams
-    from scopepilot.vision import PerceptionConfig
+    from scopepilot.vision import AlgorithmBConfig, PerceptionConfig
     from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks
 
     where = f"--config {config}: " if config is not None else ""
@@ -207,7 +208,9 @@ def _parameters(cfg_data: dict, config: Path | None, otsu: bool, profile_options
     except ValidationError as err:
         fail(where + validation_message(err, prefix="perception."))
     if otsu:
-        perception = perception.model_copy(update={"algorithm_b": perception.algorithm_b.model_copy(update={"threshold": "otsu"})})
+        # --otsu starts from the configuration's setting, or the seed's (not a setting the model file carries)
+        base = perception.algorithm_b or AlgorithmBConfig()
+        perception = perception.model_copy(update={"algorithm_b": base.model_copy(update={"threshold": "otsu"})})
     try:
         sv = SpaceVectorParams.model_validate(_section(cfg_data, "space_vector"))
     except ValidationError as err:
@@ -223,6 +226,16 @@ def _parameters(cfg_data: dict, config: Path | None, otsu: bool, profile_options
         except ValueError as exc:
             fail("--hold: " + str(exc).removeprefix("tracks.hold_s: "))
     return perception, sv, TipTracks(track_cfg)
+
+
+def _scope(cfg_data: dict, config: Path | None):
+    """The open loop's fixed scope state (``scope`` section); errors name the field."""
+    from scopepilot.vision.tracker import OpenLoopScope
+
+    try:
+        return OpenLoopScope.model_validate(_section(cfg_data, "scope"))
+    except ValidationError as err:
+        fail((f"--config {config}: " if config is not None else "") + validation_message(err, prefix="scope."))
 
 
 def _with_profile_options(sv, options: dict[str, float | None]):

@@ -18,7 +18,8 @@ class PerceptionConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
 
-    algorithm_b: AlgorithmBConfig = Field(default_factory=AlgorithmBConfig)
+    #: ``None``: the setting the detector file carries (:mod:`scopepilot.vision.model_settings`), else the seed's
+    algorithm_b: AlgorithmBConfig | None = None
     fusion: FusionConfig = Field(default_factory=FusionConfig)
 
 
@@ -60,8 +61,12 @@ class TipPipeline:
     """
 
     def __init__(self, detector: Detector, config: PerceptionConfig | None = None) -> None:
+        from scopepilot.vision.model_settings import detector_algorithm_b
+
         self.detector = detector
         self.config = config or PerceptionConfig()
+        #: what runs on each box: the configuration's, else the detector file's, else the seed's
+        self.algorithm_b = self.config.algorithm_b or detector_algorithm_b(detector) or AlgorithmBConfig()
 
     def process(self, image_bgr: np.ndarray) -> FrameResult:
         """Localize the tips and the tracking point in one BGR frame.
@@ -76,5 +81,5 @@ class TipPipeline:
         detections = self.detector.detect(image_bgr)
         # a rejected ROI (a glint, bare tissue) yields no tip: tracking its ROI centre would
         # steer the scope towards the glint the detector mistook for a tip
-        tips = [t for t in (locate_tip(image_bgr, d, self.config.algorithm_b) for d in detections) if not t.rejected]
+        tips = [t for t in (locate_tip(image_bgr, d, self.algorithm_b) for d in detections) if not t.rejected]
         return FrameResult(detections, tips, fuse(tips, self.config.fusion))
