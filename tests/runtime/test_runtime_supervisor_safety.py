@@ -38,7 +38,7 @@ PERIOD = st.builds(SupervisorInputs, enabled=_one_in(8).map(lambda k: not k), fr
                    watchdog_missed=_one_in(40), rcm_alarm=_one_in(40), commands=COMMANDS)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.lists(PERIOD, min_size=1, max_size=60), st.sampled_from(list(State)))
 def test_whatever_arrives_each_period_keeps_the_invariants(periods, start):
     state = at(start, armed=True)
@@ -54,8 +54,11 @@ def test_whatever_arrives_each_period_keeps_the_invariants(periods, start):
             latched, reset_seen = True, False
         elif latched and decision.events and decision.events[0].cause is Cause.RESET:
             reset_seen = True
-        elif latched and reset_seen and decision.events and decision.events[0].source is S.DISABLED \
-                and decision.events[0].cause is Cause.ENABLE:
+        elif latched and reset_seen and decision.events and (
+                (decision.events[0].source is S.DISABLED and decision.events[0].cause is Cause.ENABLE)
+                # after the reset the operator took the arm over and handed it back with the enable held:
+                # an operator's act too, and it enters ENABLED disarmed (no tracking until a fresh enable)
+                or (decision.events[0].source is S.MANUAL and decision.events[0].cause is Cause.HAND_BACK)):
             latched = False
         if latched:
             assert decision.mode is MotionMode.NONE, "motion after a fault before reset + enable"

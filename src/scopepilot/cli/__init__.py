@@ -15,6 +15,7 @@ from scopepilot.cli import dataset as _dataset  # noqa: F401  (registers `datase
 from scopepilot.cli import fit_algorithm_b as _fit_algorithm_b  # noqa: F401  (registers `fit-algorithm-b`)
 from scopepilot.cli import real_demo as _real_demo  # noqa: F401  (registers `real-demo`)
 from scopepilot.cli import replay as _replay  # noqa: F401  (registers `replay`)
+from scopepilot.cli import run as _run  # noqa: F401  (registers `run`)
 
 
 def main() -> None:

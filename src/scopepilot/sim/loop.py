@@ -1,14 +1,19 @@
 """The closed loop: instruments move, the camera sees them, the controller commands the lens,
 the safety layer plans joint motion, the simulated arm executes it (DESIGN.md §10).
 
-One control period of :meth:`ClosedLoopSimulator.run`, from image to joint command::
+:class:`ClosedLoopSimulator` runs the one control loop (:mod:`scopepilot.runtime.loop`) on
+geometric truth, in simulated time, and records each period into the time series
+(:class:`TimeseriesRecorder`, the loop's logger). One period, from image to joint command::
 
-    m       = self.arm.measure_state(psi_ref)                 # joints → flange (FK) → lens, RCM error, ScopeState
-    R       = m.lens.base_T_cam[:3, :3]
-    cam_p   = (tips_world[k] - m.lens.base_T_cam[:3, 3]) @ R  # instruments in the camera frame
-    uv      = cam.project(cam_p)                              # what the scope sees (NaN behind the lens)
-    cmd     = law(obs, m.scope, memory, cam, params)          # pure controller → lens velocity + roll
-    plan    = self.arm.execute_command(m, cmd, dt)            # safety layer → joint velocity → backend
+    m       = arm.measure_state(psi_ref)                      # joints → flange (FK) → lens, RCM error, ScopeState
+    obs     = source.observe(t, m)                            # the true tips projected from the measured lens
+    d       = supervisor.update(inputs, t)                    # consent given; tracks while tips are seen
+    cmd     = law(obs.tips, m.scope, memory, cam, params)     # pure controller → lens velocity + roll
+    plan    = arm.execute_command(m, cmd, dt)                 # safety layer → joint velocity → backend
+
+The simulated operator has enabled tracking at t = 0 (:func:`~scopepilot.runtime.loop.consent_given`),
+so the loop tracks from the first period with a tip, as a simulation always did; a FAULT
+of the supervisor ends the run as failed, naming its cause.
 """
 
 from __future__ import annotations
@@ -21,13 +26,16 @@ from typing import Callable
 import numpy as np
 
 from scopepilot.control.registry import control_law
-from scopepilot.control.space_vector import tracking_weights
-from scopepilot.control.state import ControllerMemory, TipObservation
 from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.rcm import wrap_angle
 from scopepilot.robot.registry import get_robot
 from scopepilot.robot.safe_arm import SafeArm
 from scopepilot.robot.simulated import SimulatedRobot
+from scopepilot.runtime.loop import ControlLoop, Controller, Period, consent_given
+from scopepilot.runtime.sources import GeometricSource, InstrumentTips
+from scopepilot.runtime.states import State
+from scopepilot.runtime.supervisor import Supervisor
+from scopepilot.runtime.supervisor_config import SupervisorConfig
 from scopepilot.sim.metrics import compute_metrics
 from scopepilot.sim.scenario import Scenario, ScenarioError
 
@@ -44,6 +52,8 @@ class SimulationResult:
     metrics: dict
     warnings: list[str] = field(default_factory=list)
     error: str | None = None
+    #: the supervisor's transitions (:class:`~scopepilot.runtime.supervisor.Event`), in order
+    events: list = field(default_factory=list)
 
 
 def initial_joints(scenario: Scenario, robot: DHRobot) -> np.ndarray:
@@ -102,7 +112,7 @@ def record_step(ts: dict[str, np.ndarray], causes: list, k: int, q: np.ndarray, 
                 uv: np.ndarray, z: np.ndarray, camera, psi_ref: float, cmd=None, memory=None) -> None:
     """Write one control step: the measured arm and lens, the true tips, the command and the plan.
 
-    ``cmd`` is None when the camera held still (no detection): the commanded velocity is then zero.
+    ``cmd`` is None when nothing was commanded (motion mode ``none``): the velocity is then zero.
     """
     R = lens.base_T_cam[:3, :3]
     ts["q"][k] = q
@@ -133,6 +143,42 @@ def record_step(ts: dict[str, np.ndarray], causes: list, k: int, q: np.ndarray, 
     if memory is not None:
         ts["zoom"][k] = ZOOM_CODES[memory.zoom]
     causes[k] = plan.cause if plan.unreachable else None
+
+
+class TimeseriesRecorder:
+    """The simulator's logger of the one loop: each period into the time series, scored on the true tips.
+
+    Parameters
+    ----------
+    ts : dict
+        :func:`new_timeseries` of the run.
+    causes : list
+        One slot per step: why a step was out of reach.
+    source : GeometricSource or RenderedSource
+        Its ``truth`` (the tips of this period) and ``truth_observation`` (their weighted
+        object distance), so that a vision run is scored as the geometric one is.
+    camera : PinholeCamera
+    psi_ref : float
+        rad.
+    """
+
+    def __init__(self, ts: dict[str, np.ndarray], causes: list, source, camera, psi_ref: float) -> None:
+        self.ts, self.causes, self.source, self.camera, self.psi_ref = ts, causes, source, camera, psi_ref
+        self.events: list = []
+
+    def period(self, p: Period) -> None:
+        m = p.measured
+        if m is None:  # the arm could not be read: a FAULT, which ends the run before this step counts
+            return
+        k = p.index
+        truth = self.source.truth
+        memory = p.command.memory if p.command is not None else None
+        record_step(self.ts, self.causes, k, m.q, m.lens, p.plan, m.tissue_distance, truth.uv, truth.z, self.camera,
+                    self.psi_ref, p.command, memory)
+        self.ts["d_obj"][k] = getattr(self.source, "truth_observation", p.observation).d_obj
+
+    def event(self, event) -> None:
+        self.events.append(event)
 
 
 class ClosedLoopSimulator:
@@ -176,20 +222,39 @@ class ClosedLoopSimulator:
         ``metrics["status"] == "interrupted"`` and ``error`` saying when.
         """
         sc = self.scenario
-        dt = sc.dt
-        n = int(round(sc.duration / dt))
-        times = np.arange(n) * dt
-        tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)  # (n, N, 3)
-        priority = np.array([inst.priority for inst in sc.instruments])
-        cam = self.camera
-        params = self.params
-        law = self.law
-        weighting = params.tracking.weighting
-        psi_ref = sc.psi_ref
+        times = np.arange(int(round(sc.duration / sc.dt))) * sc.dt
+        tips = InstrumentTips(sc.instruments, times)
+        ts = new_timeseries(times, tips.table)
+        causes: list[str | None] = [None] * len(times)
+        source = GeometricSource(self.camera, tips, self.params.tracking.weighting)
+        recorder = TimeseriesRecorder(ts, causes, source, self.camera, sc.psi_ref)
+        done, wall, error, interrupted = self.drive(self.control_loop(source, recorder), times, progress)
+        result = self._result(ts, causes, done, wall, error)
+        result.events = recorder.events
+        if interrupted:  # _result tells ok from failed only; a run stopped by the user is neither
+            result.metrics["status"] = "interrupted"
+        return result
 
-        ts = new_timeseries(times, tips_world)
-        causes: list[str | None] = [None] * n
-        memory = ControllerMemory()
+    def supervisor_config(self) -> SupervisorConfig:
+        """The supervisor's thresholds in this simulation (the defaults of a setup)."""
+        return SupervisorConfig()
+
+    def control_loop(self, source, recorder) -> ControlLoop:
+        """The one control loop on this simulator's arm, controller and ``source``, tracking enabled at t = 0."""
+        supervisor = Supervisor(self.supervisor_config(), 0.0)
+        supervisor.state = consent_given(0.0)
+        return ControlLoop(source, Controller(self.params, self.camera, law=self.law), self.arm, supervisor,
+                           self.scenario.dt, psi_ref=self.scenario.psi_ref, logger=recorder)
+
+    def drive(self, loop: ControlLoop, times: np.ndarray, progress=None,
+              pause: Callable[[], float] | None = None) -> tuple[int, float, str | None, bool]:
+        """Step ``loop`` at ``times`` (s); return (steps done, wall time (s), error, interrupted).
+
+        ``pause()`` returns seconds spent outside the loop (a recorder) that the wall time
+        leaves out. A FAULT of the supervisor stops the run with its cause as the error.
+        """
+        n = len(times)
+        dt = self.scenario.dt
         error = None
         interrupted = False
         done = 0
@@ -197,21 +262,10 @@ class ClosedLoopSimulator:
         wall0 = time.perf_counter()
         try:
             for k in range(n):
-                m = self.arm.measure_state(psi_ref)
-                q, lens = m.q, m.lens
-                R = lens.base_T_cam[:3, :3]
-                cam_p = (tips_world[k] - lens.base_T_cam[:3, 3]) @ R
-                z = cam_p[:, 2]
-                uv = cam.project(cam_p)  # NaN for tips behind the lens: the scope cannot see them
-                seen = z > 0
-                obs = TipObservation(uv=uv[seen], cam_p=cam_p[seen], priority=priority[seen])
-                cmd = law(obs, m.scope, memory, cam, params)
-                memory = cmd.memory
-                plan = self.arm.execute_command(m, cmd, dt)
-
-                record_step(ts, causes, k, q, lens, plan, m.tissue_distance, uv, z, cam, psi_ref, cmd, memory)
-                if obs.count:
-                    ts["d_obj"][k] = tracking_weights(obs.priority, obs.confidence, obs.count, weighting) @ z[seen]
+                period = loop.step(times[k])
+                if period.state is State.FAULT:
+                    why = period.decision.state.cause.value
+                    raise RuntimeError(f"safety supervisor: FAULT ({why}){': ' + period.error if period.error else ''}")
                 done = k + 1
                 if progress is not None and (done % every == 0 or done == n):
                     progress(done, n)
@@ -220,12 +274,8 @@ class ClosedLoopSimulator:
             error = f"interrupted ({exc or 'Ctrl-C'}) at t = {done * dt:.3f} s"
         except Exception as exc:  # keep what was computed; the caller writes it and reports
             error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
-        wall = time.perf_counter() - wall0
-
-        result = self._result(ts, causes, done, wall, error)
-        if interrupted:  # _result tells ok from failed only; a run stopped by the user is neither
-            result.metrics["status"] = "interrupted"
-        return result
+        wall = time.perf_counter() - wall0 - (pause() if pause is not None else 0.0)
+        return done, wall, error, interrupted
 
     def _result(self, ts: dict[str, np.ndarray], causes: list, done: int, wall: float, error: str | None,
                 extra_metrics: dict | None = None) -> SimulationResult:

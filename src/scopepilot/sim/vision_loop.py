@@ -1,25 +1,31 @@
 """The closed loop through vision: render the endoscope view, perceive the tips, control, move.
 
+:class:`VisionLoopSimulator` runs the one control loop (:mod:`scopepilot.runtime.loop`) with
+the rendered-and-perceived source (:class:`~scopepilot.runtime.sources.RenderedSource`).
 Timing::
 
     camera   frame k is taken at t_k = k / camera_rate from the lens pose and the tips at t_k
     vision   its tips are known from t_k + latency on (the perception latency)
-    control  every dt, the controller sees the newest frame whose result is available, or
-             nothing yet; when that frame has no detection the lens holds still (zero
-             velocity, roll kept)
+    control  every dt, the controller runs on the newest frame whose result is available;
+             with no tip (none detected, or no frame yet) it still runs, on no tip: the
+             Theorem 2 depth band, AEHR's insertion safety and the roll act, tracking does not
 
 so the measurement used at time t comes from the frame taken at t − latency (rounded down
-to the camera's clock). Perception is scored against the rendered truth (labels from the
+to the camera's clock). The supervisor holds tracking when the newest frame is older
+than the camera's own timing allows, or no tip has been found for 0.5 s (HOLDING: only
+the tracking part stops), and gives up after 5 s (then the simulated operator enables
+again). Perception is scored against the rendered truth (labels from the
 depth + segmentation pass) on every ``evaluate_every``-th frame. Only detected tips reach
 the controller (``cam_p`` is ``None``: the space-vector law then works from bearings),
 carried between frames by :class:`~scopepilot.vision.tip_tracks.TipTracks` (a missed tip is
 held ``tracks.hold_s``; the time series counts ``detections``, the tips found after merging
-duplicates, and ``tips_held`` apart). The tracking metrics use the true tips, as in the
-geometric run, so the two compare; the vision metrics add ``detection_recall`` (visible
-true tips matched by a detection within ``match_px``), ``tip_error_median_px`` (matched
-detection to true tip), ``barycenter_error_median_px`` (to the centroid of the tip's
-rendered jaws, what Algorithm B estimates; see :mod:`scopepilot.render.evaluate`) and
-``perception_latency_ms``.
+duplicates, and ``tips_held`` apart), each with the class priority of the instrument it lies
+on. The tracking metrics use the true tips, as in the geometric run, so the two compare
+(``d_obj`` is the same weighted mean of the true depths in both); the vision metrics add
+``detection_recall`` (visible true tips matched by a detection within ``match_px``),
+``tip_error_median_px`` (matched detection to true tip), ``barycenter_error_median_px`` (to
+the centroid of the tip's rendered jaws, what Algorithm B estimates; see
+:mod:`scopepilot.render.evaluate`) and ``perception_latency_ms``.
 """
 
 from __future__ import annotations
@@ -32,15 +38,18 @@ from typing import Callable
 
 import numpy as np
 
-from scopepilot.control.state import ControllerMemory, TipObservation
 from scopepilot.render.labels import VISIBLE, tip_labels
-from scopepilot.render.optics import OpticsConfig, apply_optics
+from scopepilot.render.optics import OpticsConfig
 from scopepilot.render.perception import DetectorPerception, MaskPerception, Perception
 from scopepilot.render.renderer import EndoscopeRenderer
 from scopepilot.render.scene import EndoscopeScene, SceneConfig
-from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult, new_timeseries, record_step
+from scopepilot.runtime.loop import Period
+from scopepilot.runtime.sources import GeometricSource, InstrumentTips, RenderedSource
+from scopepilot.runtime.states import MotionMode
+from scopepilot.runtime.supervisor_config import SupervisorConfig
+from scopepilot.sim.loop import ClosedLoopSimulator, SimulationResult, TimeseriesRecorder, new_timeseries
 from scopepilot.sim.scenario import Scenario
-from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, TrackedTips, greedy_match
+from scopepilot.vision.tip_tracks import TipTrackConfig, TipTracks, greedy_match
 
 
 #: how the loop dresses the scene unless told: as the data sets, less the anti-aliasing
@@ -114,129 +123,78 @@ class VisionLoopSimulator(ClosedLoopSimulator):
         self.scene = EndoscopeScene(scenario, scene if scene is not None else LOOP_SCENE)
         self.frame_hook = frame_hook
 
+    def supervisor_config(self) -> SupervisorConfig:
+        """The setup defaults, with a frame stale only once it is older than this camera's timing
+        allows (latency and two frame intervals): a slow simulated camera must not hold
+        tracking between two of its frames."""
+        vc = self.vision
+        stale = max(0.2, vc.latency + 2.0 / vc.camera_rate)
+        hold = max(0.5, stale)
+        return SupervisorConfig(stale_frame_s=stale, lost_tips_hold_s=hold, lost_tips_disable_s=max(5.0, 2.0 * hold))
+
     def run(self, progress: Callable[[int, int], None] | None = None) -> SimulationResult:
         sc = self.scenario
         vc = self.vision
         dt = sc.dt
         n = int(round(sc.duration / dt))
         times = np.arange(n) * dt
-        tips_world = np.stack([inst.trajectory.positions(times) for inst in sc.instruments], axis=1)
+        tips = InstrumentTips(sc.instruments, times)
         cam = self.camera
-        params, law = self.params, self.law
-        psi_ref = sc.psi_ref
-        ts = new_timeseries(times, tips_world)
+        ts = new_timeseries(times, tips.table)
         ts["held"] = np.zeros(n, dtype=bool)
         ts["detections"] = np.zeros(n, dtype=int)
         ts["tips_held"] = np.zeros(n, dtype=int)
         causes: list[str | None] = [None] * n
-        memory = ControllerMemory()
-        period = 1.0 / vc.camera_rate
-        pending: list[tuple[float, TrackedTips]] = []  # (available from, result), in capture order
-        current: TrackedTips | None = None
-        tracks = TipTracks(vc.tracks)
-        next_frame = 0.0
-        frames = 0
-        evaluated = 0
-        visible_true = 0
+        score = _Scores()
+        hook_s = [0.0]  # the recorder (annotated video): output, not part of the loop's real-time budget
         needs_segmentation = getattr(self.perception, "needs_segmentation", True) or vc.optics.needs_depth
-        matched_errors: list[float] = []
-        centroid_errors: list[float] = []
-        compute_s: list[float] = []
-        render_s: list[float] = []
-        hook_s = 0.0  # the recorder (annotated video): output, not part of the loop's real-time budget
-        error = None
-        interrupted = False
-        done = 0
-        every = max(1, n // 100)
-        rng = np.random.default_rng(0)
-        wall0 = time.perf_counter()
+
+        def on_frame(t, k, base_T_cam, frame, perceived, tracked, truth) -> None:
+            if k % vc.evaluate_every == 0:
+                score.add(tip_labels(frame, self.scene, cam, base_T_cam, truth.world), perceived, vc.match_px)
+            if self.frame_hook is not None:
+                last = recorder.last  # the command of the period before this frame's
+                h0 = time.perf_counter()
+                uv_seen = np.where(truth.z[:, None] > 0, truth.uv, np.nan)
+                self.frame_hook(t, frame, perceived, tracked, uv_seen, ts["v_track_cam"][last], bool(ts["held"][last]))
+                hook_s[0] += time.perf_counter() - h0
+
+        done, wall, error, interrupted = 0, 0.0, None, False
+        timings, frames, recorder = None, 0, None
         try:
             with EndoscopeRenderer(self.scene, cam) as renderer:
-                for k in range(n):
-                    t = times[k]
-                    m = self.arm.measure_state(psi_ref)
-                    q, lens = m.q, m.lens
-                    T = lens.base_T_cam
-                    R = T[:3, :3]
-                    cam_p = (tips_world[k] - T[:3, 3]) @ R
-                    z = cam_p[:, 2]
-                    uv_true = cam.project(cam_p)
-                    if t + 1e-12 >= next_frame:  # the camera takes a frame now
-                        evaluate = frames % vc.evaluate_every == 0
-                        r0 = time.perf_counter()
-                        self.scene.pose(T, tips_world[k], t)
-                        frame = renderer.render(segmentation=evaluate or needs_segmentation)
-                        tissue = frame.instrument < 0 if frame.has_segmentation else None
-                        image = apply_optics(frame.bgr, frame.depth, vc.optics, rng, camera=cam, tissue=tissue)
-                        if image is not frame.bgr:
-                            frame = type(frame)(image, frame.depth, frame.instrument, frame.tip_region, frame.geom)
-                        r1 = time.perf_counter()
-                        perceived = self.perception(frame)
-                        compute_s.append(time.perf_counter() - r1)
-                        render_s.append(r1 - r0)
-                        if evaluate:
-                            labels = tip_labels(frame, self.scene, cam, T, tips_world[k])
-                            vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
-                            keypoints = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
-                            visible_true += len(vis)
-                            matched_errors += [e for _, _, e in greedy_match(keypoints, perceived.uv, vc.match_px)]
-                            centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
-                            centroid_errors += [e for _, _, e in greedy_match(centroids, perceived.uv, vc.match_px)]
-                            evaluated += 1
-                        tracked = tracks.update(t, perceived.uv, perceived.confidence)
-                        pending.append((t + vc.latency, tracked))
-                        if self.frame_hook is not None:
-                            last = max(k - 1, 0)
-                            h0 = time.perf_counter()
-                            uv_seen = np.where(z[:, None] > 0, uv_true, np.nan)
-                            self.frame_hook(t, frame, perceived, tracked, uv_seen, ts["v_track_cam"][last],
-                                            bool(ts["held"][last]))
-                            hook_s += time.perf_counter() - h0
-                        frames += 1
-                        next_frame = frames * period
-                    while pending and pending[0][0] <= t + 1e-12:
-                        current = pending.pop(0)[1]
-                    if current is not None and current.count:
-                        obs = TipObservation(uv=current.uv, cam_p=None, confidence=current.confidence)
-                        cmd = law(obs, m.scope, memory, cam, params)
-                        memory = cmd.memory
-                        plan = self.arm.execute_command(m, cmd, dt)
-                        ts["detections"][k] = current.count - current.held
-                        ts["tips_held"][k] = current.held
-                    else:  # nothing detected (or no frame yet): the camera holds still
-                        cmd = None
-                        plan = self.arm.execute_command(m, None, dt)
-                        ts["held"][k] = True
-                    record_step(ts, causes, k, q, lens, plan, m.tissue_distance, uv_true, z, cam, psi_ref, cmd, memory)
-                    ts["d_obj"][k] = float(np.mean(z[z > 0])) if np.any(z > 0) else np.nan
-                    done = k + 1
-                    if progress is not None and (done % every == 0 or done == n):
-                        progress(done, n)
-        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM under sigterm_as_interrupt: keep the steps done
-            interrupted = True
-            error = f"interrupted ({exc or 'Ctrl-C'}) at t = {done * dt:.3f} s"
-        except Exception as exc:  # keep what was computed; the caller writes it and reports
-            error = f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
-        wall = time.perf_counter() - wall0 - hook_s
+                truth = GeometricSource(cam, tips, self.params.tracking.weighting)
+                source = RenderedSource(
+                    self.scene, renderer, self.perception, truth, camera_rate=vc.camera_rate, latency=vc.latency,
+                    tracks=TipTracks(vc.tracks), optics=vc.optics, rng=np.random.default_rng(0), match_px=vc.match_px,
+                    segmentation=lambda k: k % vc.evaluate_every == 0 or needs_segmentation, on_frame=on_frame)
+                recorder = _VisionRecorder(ts, causes, source, cam, sc.psi_ref)
+                loop = self.control_loop(source, recorder)
+                done, wall, error, interrupted = self.drive(loop, times, progress, pause=lambda: hook_s[0])
+                timings, frames = source.timings, source.frames
+        except Exception as exc:  # the renderer could not be opened or closed: keep the steps done
+            error = error or f"{type(exc).__name__} at t = {done * dt:.3f} s: {exc}"
         result = self._result(ts, causes, done, wall, error, extra_metrics=self._vision_metrics(
-            ts, done, hook_s, frames, evaluated, visible_true, matched_errors, centroid_errors, compute_s, render_s))
+            ts, done, hook_s[0], frames, score, timings))
+        result.events = recorder.events if recorder is not None else []
         if interrupted:  # _result tells ok from failed only; a run stopped by the user is neither
             result.metrics["status"] = "interrupted"
         return result
 
-    def _vision_metrics(self, ts, done, hook_s, frames, evaluated, visible_true, matched_errors, centroid_errors,
-                        compute_s, render_s) -> dict:
+    def _vision_metrics(self, ts, done, hook_s, frames, score: "_Scores", timings) -> dict:
         """The metrics only a vision run has: perception scored against the rendered truth, timings (ms)."""
         vc = self.vision
+        compute_s = timings.perceive_s if timings is not None else []
+        render_s = timings.render_s if timings is not None else []
         return {
             "recorder_s": hook_s,
             "perception": getattr(self.perception, "name", type(self.perception).__name__),
             "camera_rate_hz": vc.camera_rate,
             "frames_rendered": frames,
-            "frames_evaluated": evaluated,
-            "detection_recall": (len(matched_errors) / visible_true) if visible_true else math.nan,
-            "tip_error_median_px": float(np.median(matched_errors)) if matched_errors else math.nan,
-            "barycenter_error_median_px": float(np.median(centroid_errors)) if centroid_errors else math.nan,
+            "frames_evaluated": score.evaluated,
+            "detection_recall": (len(score.matched) / score.visible) if score.visible else math.nan,
+            "tip_error_median_px": float(np.median(score.matched)) if score.matched else math.nan,
+            "barycenter_error_median_px": float(np.median(score.centroid)) if score.centroid else math.nan,
             "perception_latency_ms": 1e3 * vc.latency,
             "perception_compute_ms_median": 1e3 * float(np.median(compute_s)) if compute_s else math.nan,
             "render_ms_median": 1e3 * float(np.median(render_s)) if render_s else math.nan,
@@ -246,3 +204,40 @@ class VisionLoopSimulator(ClosedLoopSimulator):
             "tips_held_fraction": float(np.sum(ts["tips_held"][:done]))
                                   / max(1, int(np.sum(ts["tips_held"][:done] + ts["detections"][:done]))),
         }
+
+
+class _Scores:
+    """Perception against the rendered truth, over the evaluated frames (px)."""
+
+    def __init__(self) -> None:
+        self.evaluated = 0
+        self.visible = 0
+        self.matched: list[float] = []
+        self.centroid: list[float] = []
+
+    def add(self, labels, perceived, match_px: float) -> None:
+        vis = [lab for lab in labels if lab.visibility == VISIBLE and lab.box is not None]
+        keypoints = np.array([lab.uv for lab in vis], float).reshape(-1, 2)
+        self.visible += len(vis)
+        self.matched += [e for _, _, e in greedy_match(keypoints, perceived.uv, match_px)]
+        centroids = np.array([lab.centroid for lab in vis], float).reshape(-1, 2)
+        self.centroid += [e for _, _, e in greedy_match(centroids, perceived.uv, match_px)]
+        self.evaluated += 1
+
+
+class _VisionRecorder(TimeseriesRecorder):
+    """The time series of a vision run: what the controller saw (found and held tips) on top."""
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.last = 0  # the last period recorded
+
+    def period(self, p: Period) -> None:
+        self.last = p.index
+        super().period(p)
+        obs = p.observation
+        tracked = p.mode is MotionMode.TRACK and obs.count > 0
+        self.ts["held"][p.index] = not tracked  # no tip reached the controller: tracking was off
+        if tracked:
+            self.ts["detections"][p.index] = obs.detected
+            self.ts["tips_held"][p.index] = obs.held

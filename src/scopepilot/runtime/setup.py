@@ -1,0 +1,424 @@
+"""The setup file of ``scopepilot run``: which arm, which camera, which trocar, which controller, which limits.
+
+A setup is YAML, in SI units (``units: mm`` scales every length and linear speed, as a
+scenario does). Every section but ``backend``, ``camera`` and ``trocar`` has defaults::
+
+    units: m
+    backend:                     # the arm
+      kind: simulated            # ur, mycobot: the next issue's drivers (refused until then)
+      robot: ur3                 # the simulated arm's model: ur3, mycobot_pro600
+      initial_joints_deg: [...]  # or initial_flange_pose: {rotation, translation}, as in a scenario
+    camera:
+      source: digital-twin       # or an OpenCV device index (0), a URL (rtsp://…), a video file or
+                                 # an image folder (played at its frame rate)
+      intrinsics: cameras/twin-640x480.yaml   # a camera file, relative to this file
+      fps: 30                    # an image folder's rate; the digital twin's render rate
+      scenario: IV-D             # digital-twin: whose instruments drive the twin's tips
+      perception: detector       # or mask (digital-twin only: the rendered segmentation)
+      model: null                # the detector (a name or an ONNX file); default the shipped one
+      tracks: {hold_s: 0.3}      # tips held between frames (scopepilot.vision.tip_tracks)
+    trocar: {rcm: [x, y, z], scope_length: 0.2, scope_angle_deg: 0, roll_reference_deg: 0}
+    tissue: {kind: plane, point: [0, 0, -0.25], normal: [0, 0, 1]}     # or none
+    controller: {kind: space-vector, ...}        # a scenario's controller section
+    limits: {insertion_min: 0.02, ...}           # robot.safety.SafetyLimits
+    control: {rate_hz: 500, watchdog_s: 0.01, jog_speed: 0.01}
+    supervisor: {stale_frame_s: 0.2, lost_tips_hold_s: 0.5, lost_tips_disable_s: 5.0}
+    operator: {required: [pedal], ...}            # runtime.operator_input.OperatorInputConfig,
+                                                  # plus auto_enable (a simulated arm only)
+    log: {path: run.mcap, frame_rate_hz: 5}       # or none; relative to the working directory
+
+The camera file is separate so that a calibration's output drops in::
+
+    width: 640
+    height: 480
+    hfov_deg: 70              # or fu, fv (px); u0, v0 default to the image centre
+    distortion: [0, 0, 0, 0, 0]   # OpenCV k1 k2 p1 p2 k3; only zeros until undistortion exists
+
+A malformed file raises :class:`SetupError`, one line per problem, each naming the file
+and the field (``setup.yaml: control.rate_hz: …``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from scopepilot.camera.pinhole import PinholeCamera
+from scopepilot.config import (ConfigModel, Degrees, Hertz, Meters, MetersPerSecond, Pixels, Point3, Ratio, Seconds,
+                               scale_lengths)
+from scopepilot.control.registry import CONTROLLERS, ControllerParams
+from scopepilot.control.space_vector_controller import SpaceVectorControllerParams
+from scopepilot.robot.rcm import RcmGeometry
+from scopepilot.robot.safety import SafetyLimits
+from scopepilot.runtime.operator_input import OperatorInputConfig
+from scopepilot.runtime.supervisor_config import SupervisorConfig
+from scopepilot.sim.scenario import FlangePose
+from scopepilot.sim.tissue import Tissue
+from scopepilot.yaml_files import YamlFileError, load_yaml
+
+#: control rates of the arms scopepilot knows (Hz)
+CONTROL_RATES = {"ur-e-series": 500.0, "ur-cb3": 125.0}
+#: backends the next issue adds behind the same interface
+NOT_YET = {"ur": "the UR driver (ur-rtde)", "mycobot": "the myCobot Pro 600 driver"}
+
+
+class SetupError(ValueError):
+    """A setup (or its camera file) is malformed; the message names the file and the field."""
+
+
+# ------------------------------------------------------------------ the camera file
+class CameraFile(ConfigModel):
+    """Intrinsics of the laparoscope's camera (px), the file ``camera.intrinsics`` names.
+
+    Give either ``hfov_deg`` (square pixels, principal point at the centre unless given)
+    or ``fu`` and ``fv``.
+    """
+
+    width: int = Field(gt=0, le=8192)
+    height: int = Field(gt=0, le=8192)
+    hfov_deg: Degrees | None = Field(None, gt=0.0, lt=180.0)
+    fu: Pixels | None = Field(None, gt=0.0)
+    fv: Pixels | None = Field(None, gt=0.0)
+    u0: Pixels | None = None
+    v0: Pixels | None = None
+    distortion: tuple[Ratio, ...] = Field((), max_length=14, description="OpenCV coefficients k1 k2 p1 p2 k3 …")
+
+    @model_validator(mode="after")
+    def _one_model(self) -> "CameraFile":
+        if (self.hfov_deg is None) == (self.fu is None):
+            raise ValueError("give either hfov_deg or fu (and fv), not both and not neither")
+        if self.fu is not None and self.fv is None:
+            raise ValueError("fv: give it with fu (px)")
+        return self
+
+    @field_validator("distortion")
+    @classmethod
+    def _undistorted(cls, d):
+        if any(c != 0.0 for c in d):
+            raise ValueError("only zeros for now (the loop does not undistort yet); calibrate with an undistorted "
+                             "stream or leave it out")
+        return d
+
+    def pinhole(self) -> PinholeCamera:
+        if self.hfov_deg is not None:
+            return PinholeCamera.from_hfov(self.width, self.height, math.radians(self.hfov_deg), self.u0, self.v0)
+        return PinholeCamera(self.width, self.height, self.fu, self.fv,
+                             0.5 * self.width if self.u0 is None else self.u0,
+                             0.5 * self.height if self.v0 is None else self.v0)
+
+
+# ------------------------------------------------------------------ the sections
+class BackendSetup(ConfigModel):
+    """The arm: ``simulated`` now; ``ur`` and ``mycobot`` come with their drivers."""
+
+    kind: Literal["simulated", "ur", "mycobot"] = "simulated"
+    robot: str = Field("ur3", description="the simulated arm's model (robot registry name)")
+    initial_joints_deg: tuple[Degrees, Degrees, Degrees, Degrees, Degrees, Degrees] | None = None
+    initial_flange_pose: FlangePose | None = None
+    host: str | None = Field(None, description="the controller's address (a real arm)")
+
+    @model_validator(mode="after")
+    def _known(self) -> "BackendSetup":
+        if self.kind in NOT_YET:
+            raise ValueError(f"kind: '{self.kind}' is not yet supported: {NOT_YET[self.kind]} comes with the next "
+                             "issue; use 'simulated' (the digital twin runs the whole live path without hardware)")
+        from scopepilot.robot.registry import ROBOTS
+
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot: unknown robot {self.robot!r}; choose one of {sorted(ROBOTS)}")
+        if (self.initial_joints_deg is None) == (self.initial_flange_pose is None):
+            raise ValueError("a simulated arm starts somewhere: give initial_joints_deg or initial_flange_pose "
+                             "(exactly one)")
+        return self
+
+
+class CameraSetup(ConfigModel):
+    """Where the frames come from, the intrinsics file, and the perception run on them."""
+
+    source: str | int = Field(description="digital-twin, a device index, a URL, a video file or an image folder")
+    intrinsics: str = Field(description="the camera file (YAML), relative to the setup file")
+    fps: Hertz | None = Field(None, gt=0.0, le=240.0, description="frame rate (Hz) of an image folder or the twin")
+    scenario: str | None = Field(None, description="digital-twin: a built-in scenario name or a scenario file")
+    perception: Literal["detector", "mask"] = "detector"
+    model: str | None = Field(None, description="the detector: a model name or an ONNX file")
+    tracks: dict[str, Any] = Field(default_factory=dict, description="tip tracks (hold_s, gate_px, …)")
+
+    @field_validator("source")
+    @classmethod
+    def _source(cls, v):
+        if isinstance(v, int) and v < 0:
+            raise ValueError(f"a device index is ≥ 0, got {v}")
+        if isinstance(v, str) and not v.strip():
+            raise ValueError("empty; give digital-twin, a device index, a URL, a video file or an image folder")
+        return v
+
+    @field_validator("tracks")
+    @classmethod
+    def _tracks(cls, v):
+        from scopepilot.vision.tip_tracks import TipTrackConfig
+
+        TipTrackConfig.from_mapping(v)  # its errors name tracks.<field>
+        return v
+
+    @model_validator(mode="after")
+    def _twin(self) -> "CameraSetup":
+        if self.is_twin and self.scenario is None:
+            raise ValueError("scenario: the digital twin needs the scenario whose instruments drive its tips "
+                             "(a built-in name such as IV-D, or a scenario file)")
+        if not self.is_twin and self.perception == "mask":
+            raise ValueError("perception: 'mask' reads the rendered segmentation, so it works on the digital twin "
+                             "only; use 'detector'")
+        return self
+
+    @property
+    def is_twin(self) -> bool:
+        return self.source == "digital-twin"
+
+    @property
+    def kind(self) -> str:
+        """``digital-twin``, ``device``, ``url``, ``video`` or ``images``."""
+        if self.is_twin:
+            return "digital-twin"
+        if isinstance(self.source, int) or str(self.source).isdigit():
+            return "device"
+        if "://" in str(self.source):
+            return "url"
+        return "images" if Path(self.source).is_dir() else "video"
+
+
+class TrocarSetup(ConfigModel):
+    """The trocar (RCM) and the scope it holds (base frame, SI)."""
+
+    rcm: Point3
+    scope_length: Meters = Field(gt=0.0, description="flange to lens along the shaft (m)")
+    scope_angle_deg: Degrees = Field(0.0, ge=0.0, lt=90.0)
+    roll_reference_deg: Degrees = Field(0.0, ge=-360.0, le=360.0, description="ψ_ref (deg)")
+
+    def geometry(self) -> RcmGeometry:
+        return RcmGeometry(p_rcm=np.asarray(self.rcm, float), L=self.scope_length,
+                           scope_angle=math.radians(self.scope_angle_deg))
+
+
+class ControlSetup(ConfigModel):
+    """The control period and the watchdog."""
+
+    rate_hz: Hertz | Literal["ur-e-series", "ur-cb3"] = Field(
+        500.0, description="control rate (Hz): 500 on a UR e-Series, 125 on a CB3")
+    watchdog_s: Seconds | None = Field(None, gt=0.0, le=1.0,
+                                       description="the arm stops by itself without a kick for this long (s)")
+    jog_speed: MetersPerSecond = Field(0.01, gt=0.0, le=0.1, description="lens speed of a jog (m/s)")
+
+    @field_validator("rate_hz")
+    @classmethod
+    def _rate(cls, v):
+        hz = CONTROL_RATES[v] if isinstance(v, str) else v
+        if not 1.0 <= hz <= 1000.0:
+            raise ValueError(f"must be in [1, 1000] Hz, got {hz}")
+        return hz
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return 1.0 / float(self.rate_hz)
+
+    @model_validator(mode="after")
+    def _watchdog_after_period(self) -> "ControlSetup":
+        if self.watchdog_s is not None and not self.watchdog_s > 2.0 / float(self.rate_hz):
+            raise ValueError(f"watchdog_s ({self.watchdog_s} s) must exceed two control periods "
+                             f"({2.0 / float(self.rate_hz)} s), or every jitter stops the arm")
+        return self
+
+
+class OperatorSetup(OperatorInputConfig):
+    """:class:`~scopepilot.runtime.operator_input.OperatorInputConfig`, plus ``auto_enable``.
+
+    ``auto_enable: true`` lets the program consent by itself (enabled from the first
+    period, enabled again after a long loss), in place of the required sources: for a
+    simulated arm only (the digital-twin demo); a setup with a real arm refuses it.
+    """
+
+    auto_enable: bool = False
+
+
+class LogSetup(ConfigModel):
+    """The run log (MCAP, :mod:`scopepilot.runtime.log`)."""
+
+    path: str = Field(description="the MCAP file (an output: relative to the working directory)")
+    frame_rate_hz: Hertz | None = Field(None, gt=0.0, le=60.0,
+                                        description="frames kept per second (none: patient video is not kept)")
+
+
+class Setup(ConfigModel):
+    """A ``scopepilot run`` setup (see the module docstring), in SI units."""
+
+    units: Literal["m"] = "m"
+    name: str = "setup"
+    backend: BackendSetup
+    camera: CameraSetup
+    trocar: TrocarSetup
+    tissue: Tissue | None = None
+    controller: ControllerParams = Field(default_factory=SpaceVectorControllerParams)
+    limits: SafetyLimits = Field(default_factory=SafetyLimits)
+    control: ControlSetup = Field(default_factory=ControlSetup)
+    supervisor: SupervisorConfig = Field(default_factory=SupervisorConfig)
+    operator: OperatorSetup = Field(default_factory=OperatorSetup)
+    log: LogSetup | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Setup":
+        if self.operator.auto_enable and self.backend.kind != "simulated":
+            raise ValueError("operator.auto_enable: only a simulated arm may enable itself; a real arm needs "
+                             "the operator's consent (pedal or console)")
+        if self.limits.insertion_max >= self.trocar.scope_length:
+            raise ValueError(f"limits.insertion_max ({self.limits.insertion_max} m) must be shorter than "
+                             f"trocar.scope_length ({self.trocar.scope_length} m)")
+        return self
+
+    @property
+    def psi_ref(self) -> float:
+        """Roll reference ψ_ref (rad)."""
+        return math.radians(self.trocar.roll_reference_deg)
+
+
+# ------------------------------------------------------------------ loading
+class LoadedSetup:
+    """A validated setup with the files it refers to resolved.
+
+    Attributes
+    ----------
+    setup : Setup
+    path : Path
+        The setup file.
+    camera : PinholeCamera
+        From the camera file.
+    scenario : Scenario or None
+        The digital twin's scenario.
+    source : str or int
+        The camera source, a path resolved against the setup's folder.
+    log_path : Path or None
+    """
+
+    def __init__(self, setup: Setup, path: Path, camera: PinholeCamera, scenario, source, log_path) -> None:
+        self.setup, self.path, self.camera, self.scenario, self.source, self.log_path = (
+            setup, path, camera, scenario, source, log_path)
+
+
+def _format(err: ValidationError, where: str) -> str:
+    lines = [f"{where}: invalid setup"]
+    tags = {"space-vector", "aehr", "ibvs", "plane", "sphere", "float", "str", "int", "literal['ur-e-series','ur-cb3']",
+            "function-after[_rate(), float]", "function-after[_source(), int]", "function-after[_source(), str]"}
+    for e in err.errors():
+        parts = [str(p) for p in e["loc"] if str(p) not in tags and not str(p).startswith("function-")]
+        loc = ".".join(parts) or "(top level)"
+        lines.append(f"  - {loc}: {e['msg'].removeprefix('Value error, ')}")
+    return "\n".join(dict.fromkeys(lines))
+
+
+def _read(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise SetupError(f"{path}: no such {what} file" if not path.exists() else f"{path}: is a folder, not a file")
+    try:
+        return load_yaml(path, what)
+    except YamlFileError as err:
+        raise SetupError(str(err)) from None
+
+
+def _alternative_model(field: str, key: str):
+    return CONTROLLERS[key][0] if field == "alternatives" and key in CONTROLLERS else None
+
+
+def setup_from_dict(raw: Any, where: str = "setup") -> Setup:
+    """Validate a setup given as the file's mapping (``units: mm`` converted here)."""
+    if not isinstance(raw, dict):
+        raise SetupError(f"{where}: a setup is a YAML mapping of sections, got {type(raw).__name__}")
+    raw = dict(raw)
+    units = raw.get("units", "m")
+    if units not in ("m", "mm"):
+        raise SetupError(f"{where}: units: must be 'm' or 'mm', got {units!r}")
+    if units == "mm":
+        raw = scale_lengths(Setup, raw, 1e-3, _alternative_model)
+    raw["units"] = "m"
+    try:
+        return Setup.model_validate(raw)
+    except ValidationError as err:
+        raise SetupError(_format(err, where)) from None
+
+
+def load_setup(path: str | Path) -> LoadedSetup:
+    """Load a setup file and what it refers to (the camera file, the twin's scenario).
+
+    Raises
+    ------
+    SetupError
+        Naming the file and the field, for the setup or a file it refers to.
+    """
+    path = Path(path)
+    setup = setup_from_dict(_read(path, "setup"), where=str(path))
+    base = path.parent
+    cam_path = base / setup.camera.intrinsics
+    try:
+        camera = CameraFile.model_validate(_read(cam_path, "camera") or {}).pinhole()
+    except SetupError as err:
+        raise SetupError(f"{path}: camera.intrinsics: {err}") from None
+    except ValidationError as err:
+        raise SetupError(_format(err, f"{path}: camera.intrinsics ({cam_path})").replace(": invalid setup", "")) from None
+    scenario = None
+    if setup.camera.is_twin:
+        from scopepilot.sim.scenario import BUILTIN_SCENARIOS, ScenarioError, builtin_scenario, load_scenario
+
+        name = setup.camera.scenario
+        try:
+            scenario = builtin_scenario(name) if name in BUILTIN_SCENARIOS else load_scenario(base / name)
+        except ScenarioError as err:
+            raise SetupError(f"{path}: camera.scenario: {err}") from None
+    source = setup.camera.source
+    kind = setup.camera.kind
+    if kind in ("video", "images"):
+        resolved = base / str(source)
+        if not resolved.exists():
+            raise SetupError(f"{path}: camera.source: {resolved} not found (a video file, an image folder, a "
+                             "device index, a URL or digital-twin)")
+        source = str(resolved)
+    elif kind == "device":
+        source = int(source)
+    log_path = Path(setup.log.path) if setup.log is not None else None  # an output: where the user runs
+    loaded = LoadedSetup(setup, path, camera, scenario, source, log_path)
+    _check_start(loaded)
+    return loaded
+
+
+def _check_start(loaded: LoadedSetup) -> None:
+    """The simulated arm's start must put the scope through the trocar, inside the hard band."""
+    s = loaded.setup
+    from scopepilot.robot.registry import get_robot
+
+    robot = get_robot(s.backend.robot)
+    geometry = s.trocar.geometry()
+    q = initial_joints(s, robot)
+    lens = geometry.lens_state(robot.fkine(q))
+    where = f"{loaded.path}: backend"
+    if lens.rcm_error > s.limits.rcm_alarm:
+        raise SetupError(f"{where}: the scope's shaft passes {lens.rcm_error * 1e3:.1f} mm from trocar.rcm at the "
+                         "initial joints; the arm must start with the scope through the trocar")
+    if not s.limits.insertion_min <= lens.insertion <= s.limits.insertion_max:
+        raise SetupError(f"{where}: the initial insertion ({lens.insertion * 1e3:.1f} mm) lies outside "
+                         f"limits.insertion_min..insertion_max")
+
+
+def initial_joints(setup: Setup, robot) -> np.ndarray:
+    """The simulated arm's initial joints (rad): given, or the IK branch nearest home for the flange pose."""
+    b = setup.backend
+    if b.initial_joints_deg is not None:
+        return np.radians(b.initial_joints_deg)
+    sol = robot.ikine_nearest(b.initial_flange_pose.matrix(), robot.home)
+    if not sol.success:
+        raise SetupError(f"backend.initial_flange_pose: out of reach of {robot.name} ({sol.reason})")
+    return sol.q
+
+
+__all__ = ["CONTROL_RATES", "SetupError", "CameraFile", "BackendSetup", "CameraSetup", "TrocarSetup", "ControlSetup",
+           "OperatorSetup", "LogSetup", "Setup", "LoadedSetup", "setup_from_dict", "load_setup", "initial_joints"]
