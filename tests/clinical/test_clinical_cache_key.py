@@ -87,4 +87,7 @@ def test_detector_key_follows_model_content_and_thresholds(tmp_path):
     os.utime(model, ns=(st.st_atime_ns, st.st_mtime_ns))
     assert DefaultDetectorFactory(str(model)).cache_key() != key
     # no --model: the key is the shipped file's content, so an upgraded model is recomputed
-    assert DefaultDetectorFactory(None).cache_key() == DefaultDetectorFactory(str(SHIPPED_MODEL)).cache_key()
+    from scopepilot.vision import REAL_MODEL
+
+    assert DefaultDetectorFactory(None).cache_key() == DefaultDetectorFactory(str(REAL_MODEL)).cache_key()
+    assert DefaultDetectorFactory(None).cache_key() != DefaultDetectorFactory(str(SHIPPED_MODEL)).cache_key()
