@@ -68,6 +68,9 @@ class BlobDetectorFactory:
     def __call__(self) -> BlobDetector:
         return FlakyBlobDetector(self.marker, self.fail_at)
 
+#: the generated videos of the clinical tests and their frame counts (one in a subfolder)
+VIDEO_LENGTHS = {"a.avi": 20, "b.avi": 30, "sub/c.avi": 40}
+
 
 def blob_positions(n_frames: int, seed: int, width: int = WIDTH,
                    height: int = HEIGHT) -> list[list[tuple[float, float, str]]]:

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from clinical_blobs import blob_positions, write_video
+from clinical_blobs import VIDEO_LENGTHS, blob_positions, write_video
 
 REPO = Path(__file__).resolve().parents[2]
 ENDOVIS = REPO / ".." / "shared" / "data" / "endovis15-pose"
-VIDEO_LENGTHS = {"a.avi": 20, "b.avi": 30, "sub/c.avi": 40}
 
 
 @pytest.fixture(scope="session")

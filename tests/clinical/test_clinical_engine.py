@@ -9,7 +9,7 @@ import pytest
 
 from clinical_blobs import BlobDetectorFactory
 from clinical_labels import write_endovis
-from conftest import VIDEO_LENGTHS
+from clinical_blobs import VIDEO_LENGTHS
 from scopepilot.clinical.engine import EngineConfig, run_units
 from scopepilot.clinical.pipeline import run_stats
 from scopepilot.clinical.sources import DetectorUnavailable, discover, read_unit

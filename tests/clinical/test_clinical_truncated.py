@@ -55,7 +55,9 @@ def test_truncated_video_is_flagged_and_the_mark_survives_the_cache(blob_videos,
 def test_stats_cli_prints_the_truncation(blob_videos, tmp_path):
     src, decoded = _source(blob_videos, tmp_path)
     out = tmp_path / "run"
-    res = CliRunner().invoke(app, ["stats", str(src), "--out", str(out), "--workers", "1", "--no-figures"])
+    # the blob videos are generated discs, which the render-trained detector finds (the real-trained default does not)
+    res = CliRunner().invoke(app, ["stats", str(src), "--out", str(out), "--workers", "1", "--no-figures",
+                                   "--model", "rendered"])
     assert res.exit_code == 0, res.output
     assert (f"warning: cut.avi: truncated or corrupt: decoded {decoded} of the 40 frames its container "
             "declares") in res.stdout

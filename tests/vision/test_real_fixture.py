@@ -30,6 +30,9 @@ CARD = REAL_MODEL.with_suffix(".md")
 def scored(tmp_path_factory):
     assert REAL_MODEL.is_file(), f"the shipped real-trained detector is missing: {REAL_MODEL}"
     out = tmp_path_factory.mktemp("fixture") / "tips.csv"
+    from scopepilot.vision import licence
+
+    licence._ANNOUNCED.clear()  # the notice is once per process: an earlier test may have loaded the model
     res = CliRunner().invoke(app, ["track", str(FIXTURE / "JPEGImages"), "--hold", "0", "--csv", str(out)])
     assert res.exit_code == 0, res.output
     rows = track_csv_frames(out)

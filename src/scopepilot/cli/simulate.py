@@ -274,8 +274,9 @@ computed so far and exits 130.
 at --camera-rate while the control loop runs at its step, perception (--perception:
 the shipped detector, or 'mask', a segmentation of the render) runs on every frame with
 --latency, only detected tips reach the controller (a tip the detector misses is held for
---hold seconds, moving with the tips still seen), and the lens holds still when nothing is
-detected. metrics.json then adds detection_recall, tip_error_median_px and
+--hold seconds, moving with the tips still seen); when nothing is detected the lens stops
+tracking while the depth band and the safety layer still act (the supervisor's HOLDING).
+metrics.json then adds detection_recall, tip_error_median_px and
 perception_latency_ms.""")
 def simulate(
     scenario: str = typer.Option("IV-D", "--scenario", "-s",

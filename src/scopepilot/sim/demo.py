@@ -195,8 +195,8 @@ th,td{{border:1px solid #ccc;padding:2px 8px;text-align:left;vertical-align:top}
 <p>The same controller ({html.escape(str(v.get("controller")))}) on the same arm, twice: on <b>geometric
 truth</b> (the projections of the true tips) and through <b>vision</b>: the MuJoCo endoscope view rendered
 at {_fmt(v.get("camera_rate_hz"), "{:.0f}")} Hz, the shipped detector and Algorithm B, with
-{_fmt(v.get("perception_latency_ms"), "{:.0f}")} ms of latency; the lens holds still when nothing is
-detected. Tracking metrics use the true tips in both runs.</p>{errors}
+{_fmt(v.get("perception_latency_ms"), "{:.0f}")} ms of latency; when nothing is detected tracking
+stops while the depth band and the safety layer still act. Tracking metrics use the true tips in both runs.</p>{errors}
 <h2>The endoscope view (vision run)</h2>
 {_video_html(video, video_mp4)}
 <h2>Metrics</h2><table><tr><th></th><th>geometric truth</th><th>vision</th></tr>{rows}</table>

@@ -67,12 +67,12 @@ class DefaultDetectorFactory:
     def _model_identity(self) -> str:
         path = self.model_path
         if path is None:
-            try:
+            try:  # the file the default resolves to: installing the real-trained model redoes the cache
                 from scopepilot.vision.model_names import default_model_path
-            except ImportError:
+
+                path = default_model_path("real")
+            except ImportError:  # no vision package (the module may be imported, the package not)
                 return "default:unavailable"
-            # the file the default resolves to: installing the real-trained model redoes the cache
-            path = default_model_path("real")
         p = Path(path)
         return f"{p.name}:{file_identity(p)}" if p.is_file() else f"missing:{p}"
 
@@ -82,9 +82,10 @@ class DefaultDetectorFactory:
             return None
         try:
             from scopepilot.vision.model_names import resolve_model
-        except ImportError:
+
+            return resolve_model(None, "real").fallback
+        except ImportError:  # no vision package: read_unit says so, once per video
             return None
-        return resolve_model(None, "real").fallback
 
     def __call__(self):
         try:
