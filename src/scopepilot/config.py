@@ -161,6 +161,20 @@ def scale_lengths(model: type[BaseModel], data: dict, factor: float,
     return out
 
 
+def mapping_in_si(model: type[BaseModel], raw: dict,
+                  resolve: Callable[[str, str], type[BaseModel] | None] | None = None) -> dict:
+    """A file's mapping in SI units: with ``units: mm`` every length and linear speed of ``model`` × 1e-3.
+
+    Raises ``ValueError("units: ...")`` for a unit other than ``m`` or ``mm``; the result has ``units: m``.
+    """
+    units = raw.get("units", "m")
+    if units not in ("m", "mm"):
+        raise ValueError(f"units: must be 'm' or 'mm', got {units!r}")
+    out = scale_lengths(model, raw, 1e-3, resolve) if units == "mm" else dict(raw)
+    out["units"] = "m"
+    return out
+
+
 def unitless_float_fields(model: type[BaseModel], prefix: str = "",
                           resolve_models: Callable[[str], list[type[BaseModel]]] | None = None,
                           seen: set | None = None) -> list[str]:
@@ -199,4 +213,4 @@ def _unitless(annotation, metadata, path: str, seen: set) -> list[str]:
 
 
 __all__ = ["ConfigModel", "Unit", "Meters", "MetersPerSecond", "Seconds", "Hertz", "Radians", "RadiansPerSecond",
-           "Degrees", "Pixels", "Ratio", "Point3", "scale_lengths", "unitless_float_fields"]
+           "Degrees", "Pixels", "Ratio", "Point3", "mapping_in_si", "scale_lengths", "unitless_float_fields"]

@@ -49,7 +49,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from scopepilot.camera.pinhole import PinholeCamera
 from scopepilot.config import (ConfigModel, Degrees, Hertz, Meters, MetersPerSecond, Pixels, Point3, Ratio, Seconds,
-                               scale_lengths)
+                               mapping_in_si)
 from scopepilot.control.registry import CONTROLLERS, ControllerParams
 from scopepilot.control.space_vector_controller import SpaceVectorControllerParams
 from scopepilot.robot.rcm import RcmGeometry
@@ -335,13 +335,10 @@ def setup_from_dict(raw: Any, where: str = "setup") -> Setup:
     """Validate a setup given as the file's mapping (``units: mm`` converted here)."""
     if not isinstance(raw, dict):
         raise SetupError(f"{where}: a setup is a YAML mapping of sections, got {type(raw).__name__}")
-    raw = dict(raw)
-    units = raw.get("units", "m")
-    if units not in ("m", "mm"):
-        raise SetupError(f"{where}: units: must be 'm' or 'mm', got {units!r}")
-    if units == "mm":
-        raw = scale_lengths(Setup, raw, 1e-3, _alternative_model)
-    raw["units"] = "m"
+    try:
+        raw = mapping_in_si(Setup, raw, _alternative_model)
+    except ValueError as err:
+        raise SetupError(f"{where}: {err}") from None
     try:
         return Setup.model_validate(raw)
     except ValidationError as err:

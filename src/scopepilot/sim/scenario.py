@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from scopepilot.camera.pinhole import PinholeCamera
-from scopepilot.config import ConfigModel, Degrees, Meters, Point3, Ratio, Seconds, scale_lengths
+from scopepilot.config import ConfigModel, Degrees, Meters, Point3, Ratio, Seconds, mapping_in_si
 from scopepilot.control.registry import CONTROLLERS, ControllerParams
 from scopepilot.control.space_vector_controller import SpaceVectorControllerParams
 from scopepilot.robot.rcm import RcmGeometry, b4_axes
@@ -241,13 +241,10 @@ def _alternative_model(field: str, key: str):
 
 def _to_si(raw: dict) -> dict:
     """The file's mapping in SI units: with ``units: mm`` every field typed as a length or linear speed × 1e-3."""
-    units = raw.get("units", "m")
-    if units not in ("m", "mm"):
-        raise ScenarioError(f"units: must be 'm' or 'mm', got {units!r}")
-    if units == "mm":
-        raw = scale_lengths(Scenario, raw, 1e-3, _alternative_model)
-    raw["units"] = "m"
-    return raw
+    try:
+        return mapping_in_si(Scenario, raw, _alternative_model)
+    except ValueError as err:
+        raise ScenarioError(str(err)) from None
 
 
 def read_yaml(path: Path, what: str = "scenario") -> Any:
