@@ -350,6 +350,17 @@ def _handshake(port: int) -> bytes:
 
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="reads the listening sockets from /proc (Linux)")
 def test_the_live_view_serves_on_loopback_only_and_stops_with_the_log(tmp_path):
+    # in a fresh process with a time limit: foxglove-sdk's server runs on its own threads, and a
+    # stop that blocks (seen once deep in a full session) must fail this test, never hang the suite
+    code = ("import sys, pathlib; sys.path.insert(0, sys.argv[1]); import test_runtime_log as t; "
+            "t.live_view_check(pathlib.Path(sys.argv[2])); print('live view ok')")
+    res = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent), str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "live view ok" in res.stdout, res.stdout + res.stderr
+
+
+def live_view_check(tmp_path: Path) -> None:
+    """The live view: 127.0.0.1 only, the Foxglove handshake, and gone after the log closes."""
     log = RunLog(tmp_path / "run.mcap", live_port=0)
     try:
         port = log.live_port

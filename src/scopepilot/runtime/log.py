@@ -47,6 +47,7 @@ import math
 import queue
 import threading
 import time
+import warnings
 from dataclasses import dataclass, fields
 from enum import Enum
 from pathlib import Path
@@ -643,11 +644,28 @@ class RunLog:
             self._writer.close()
         finally:
             if self._server is not None:
-                self._server.stop()
+                self._stop_server()
             for ch in self._channels():
                 ch.close()
         if self._error is not None:
             raise RunLogError(f"run log {self.path}: writing failed: {self._error}") from self._error
+
+    #: how long close() waits for the live server to stop (s)
+    SERVER_STOP_TIMEOUT_S = 3.0
+
+    def _stop_server(self) -> None:
+        """Stop the live server without letting it hold up the run's end.
+
+        foxglove-sdk's ``stop()`` was once seen to block for good inside a long test session,
+        after a client had just disconnected; the log is already complete by then, so the stop
+        runs in a thread and is abandoned (with a warning) after ``SERVER_STOP_TIMEOUT_S``.
+        """
+        stopper = threading.Thread(target=self._server.stop, name="foxglove-stop", daemon=True)
+        stopper.start()
+        stopper.join(self.SERVER_STOP_TIMEOUT_S)
+        if stopper.is_alive():
+            warnings.warn(f"the live view's server on 127.0.0.1:{self.live_port} did not stop within "
+                          f"{self.SERVER_STOP_TIMEOUT_S:g} s; it ends with the process", RuntimeWarning, stacklevel=3)
 
     def _summary(self) -> dict[str, str]:
         return {"periods": str(self.periods), "events": str(self.events), "frames_written": str(self.frames_written),
