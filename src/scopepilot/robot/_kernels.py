@@ -299,19 +299,28 @@ def ik_branches(dh, qlim, T, q_near):
 def ik_nearest(dh, qlim, T, q_near):
     """The branch nearest q_near (Euclidean in joint space); returns (q, found)."""
     sols, ok = ik_branches(dh, qlim, T, q_near)
+    best, _ = _nearest_branch(sols, ok, q_near)
+    if best < 0:
+        return sols[0], False
+    return sols[best], True
+
+
+@njit(cache=True)
+def _nearest_branch(sols, ok, q_near):
+    """``(index, valid branches)`` of the valid branch nearest ``q_near`` (Euclidean); index −1 when none."""
     best = -1
     best_dist = math.inf
+    n_valid = 0
     for k in range(8):
         if ok[k]:
+            n_valid += 1
             dist = 0.0
             for j in range(6):
                 dist += (sols[k, j] - q_near[j]) ** 2
             if dist < best_dist:
                 best_dist = dist
                 best = k
-    if best < 0:
-        return sols[0], False
-    return sols[best], True
+    return best, n_valid
 
 
 #: why an IK solve failed (the ``code`` of :func:`ik_solve` and :func:`ik_lm`); 0 is success
@@ -366,18 +375,7 @@ def ik_solve(dh, qlim, T, q_near):
         return nan_q, IK_NOT_FINITE, 0, math.nan, math.nan
     status = np.zeros(8, dtype=np.int64)
     sols, ok = _ik_branches(dh, qlim, T, q_near, status)
-    best = -1
-    best_dist = math.inf
-    n_valid = 0
-    for k in range(8):
-        if ok[k]:
-            n_valid += 1
-            dist = 0.0
-            for j in range(6):
-                dist += (sols[k, j] - q_near[j]) ** 2
-            if dist < best_dist:
-                best_dist = dist
-                best = k
+    best, n_valid = _nearest_branch(sols, ok, q_near)
     if best < 0:
         code = IK_OUT_OF_REACH
         for k in range(8):
