@@ -139,6 +139,13 @@ class OutputLock:
             self._fh = None
 
 
+def partial_path(path: Path) -> Path:
+    """Where a video is written before it is complete: ``.STEM.partial.SUFFIX`` beside it (the suffix kept,
+    since OpenCV's writers choose the container by it); renamed onto ``path`` once closed."""
+    path = Path(path)
+    return path.with_name(f".{path.stem}.partial{path.suffix}")
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary path beside ``path``; renamed onto ``path`` only when the block ends without error."""

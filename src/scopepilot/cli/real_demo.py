@@ -336,7 +336,9 @@ def _staged(path: Path) -> Iterator[Path]:
     A failure or an interrupt half-way removes it: a video without its index, or a CSV cut
     mid-row, never takes the final name.
     """
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    from scopepilot.outputs import partial_path
+
+    tmp = partial_path(path)
     try:
         yield tmp
         os.replace(tmp, path)

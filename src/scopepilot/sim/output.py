@@ -21,7 +21,7 @@ import os
 from pathlib import Path
 from typing import Callable, Iterable
 
-from scopepilot.outputs import atomic_write_text
+from scopepilot.outputs import atomic_write_text, partial_path
 from scopepilot.sim import figures
 from scopepilot.sim.loop import SimulationResult
 from scopepilot.sim.timeseries import columns, write_csv
@@ -41,9 +41,8 @@ def clear_outputs(folder: Path, names: Iterable[str]) -> list[Path]:
     folder = Path(folder)
     removed = []
     for name in names:
-        stem, suffix = os.path.splitext(name)
         # atomic_path's temporaries (.NAME.xxxx.part) and the videos' (.STEM.partial.SUFFIX), left by a killed run
-        for path in [folder / name, *folder.glob(f".{name}.*.part"), folder / f".{stem}.partial{suffix}"]:
+        for path in [folder / name, *folder.glob(f".{name}.*.part"), partial_path(folder / name)]:
             if path.is_file() or path.is_symlink():
                 path.unlink()
                 removed.append(path)
@@ -193,7 +192,7 @@ class RunVideos:
 
         self.final = [Path(folder) / name for name in VIDEOS]
         # keep the suffix last: the video writer picks the codec from it
-        temps = [p.with_name(f".{p.stem}.partial{p.suffix}") for p in self.final]
+        temps = [partial_path(p) for p in self.final]
         self.recorder = EndoscopeRecorder(camera, r_px, R_px, temps, fps)
 
     def close(self) -> list[Path]:
