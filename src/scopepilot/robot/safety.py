@@ -10,7 +10,8 @@ requested lens target it returns a joint target that
    a motion that would worsen ``l`` outside the band is refused (its axial part is
    removed), a motion that improves it is let through;
 3. keeps the lens ``tissue_clearance`` away from the tissue by the *shortest* distance, for
-   every motion, sideways ones included: a target nearer than that is pushed back out
+   every motion, sideways ones included (an extension: DESIGN.md measures the tissue only
+   along the shaft, the r(θ, φ) of Theorem 2, which the depth band still uses): a target nearer than that is pushed back out
    along the surface's normal (the lateral part of the motion is kept, so the lens slides
    along the tissue instead of freezing); a lens already nearer (a real arm pushed by
    hand) may only move away;
