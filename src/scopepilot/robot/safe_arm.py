@@ -10,7 +10,8 @@ One control period, without carrying the arm's internals::
 from __future__ import annotations
 
 import math
-from collections import deque
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,7 @@ from scopepilot.control.state import LensCommand, ScopeState
 from scopepilot.robot.backend import ArmState, RobotBackend
 from scopepilot.robot.rcm import LensState, RcmGeometry
 from scopepilot.robot.safety import MotionPlan, SafetyLayer, SafetyLimits, TissueSurface
+from scopepilot.robot.smith_predictor import SmithPredictor
 
 
 class RcmViolation(RuntimeError):
@@ -75,6 +77,13 @@ class SafeArm:
         The world's cavity (``L1`` m, ``safety_ratio``): the safety layer's floor and ceiling,
         and carried into every :class:`ScopeState` (``cavity_L1``, ``band_ratio``) so that
         every controller plans with the same band.
+    clock : callable
+        The loop's monotonic clock (s). When a backend declares a command latency
+        (``command_latency_s``, and ``command_acceleration``: its speed ramp, rad/s²), the
+        commands in flight are integrated over the time that really passed between them
+        (:class:`~scopepilot.robot.smith_predictor.SmithPredictor`), on the controller's
+        clock: each sample's timestamp, and the loop's clock since that sample for the
+        commands (a controller that falls behind real time moves its joints in its own time).
 
     Examples
     --------
@@ -93,15 +102,20 @@ class SafeArm:
     """
 
     def __init__(self, backend: RobotBackend, geometry: RcmGeometry, limits: SafetyLimits,
-                 tissue: TissueSurface | None = None, cavity=None) -> None:
+                 tissue: TissueSurface | None = None, cavity=None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.backend = backend
         self.geometry = geometry
         self.cavity = cavity
-        self.safety = SafetyLayer(backend.model, geometry, limits, tissue, cavity)
         #: the backend's command latency (s): a real controller applies a command a cycle or two after
         #: it arrives, and its sample is older still, so the measured joints lag the commands in flight
         self.latency_s = float(getattr(backend, "command_latency_s", 0.0) or 0.0)
-        self._in_flight: deque = deque()  # joint displacements qd·dt (rad) of the commands sent last
+        self.safety = SafetyLayer(backend.model, geometry, limits, tissue, cavity, command_latency_s=self.latency_s)
+        self.clock = clock
+        self.predictor = (SmithPredictor(self.latency_s, getattr(backend, "command_acceleration", None))
+                          if self.latency_s > 0 else None)
+        self._sample: tuple[float, np.ndarray | None] = (0.0, None)  # (controller time s, q̇ rad/s) of the last read
+        self._offset = 0.0  # the controller's clock minus the loop's, at the last sample (s)
         self._sent = True  # a command followed the last measurement
 
     def _lens(self, q: np.ndarray) -> LensState:
@@ -120,30 +134,41 @@ class SafeArm:
         Raises :class:`RcmViolation` (after stopping the arm) when the measured shaft has
         left the trocar point by more than ``limits.rcm_alarm``.
         """
-        self._measured()
         q = self.backend.read_joints()
+        self._measured(None, None)
         return q, self._lens(q)
 
-    def _measured(self) -> None:
+    def _measured(self, qd: np.ndarray | None, timestamp: float | None) -> None:
+        if self.predictor is None:
+            return
         if not self._sent:  # a period without a command (held, stopped, refused): nothing is in flight
-            self._in_flight.clear()
+            self.predictor.forget()
         self._sent = False
+        now = self.clock()
+        if timestamp is not None and math.isfinite(timestamp):
+            self._offset = timestamp - now
+        self._sample = (now + self._offset, qd)
 
-    def _predicted(self, q: np.ndarray, lens: LensState, dt: float) -> tuple[np.ndarray, LensState]:
+    def _controller_now(self) -> float:
+        """The controller's clock now (s), estimated from the last sample and the loop's clock since."""
+        return self.clock() + self._offset
+
+    def _predicted(self, q: np.ndarray, lens: LensState) -> tuple[np.ndarray, np.ndarray | None, LensState]:
         """The joints the arm will have when this period's command takes effect (a Smith predictor).
 
-        The measured ``q`` plus the displacement of the commands still in flight (those of the
-        last ``⌈latency / dt⌉`` periods): planning from the measured joints alone would re-command
-        what is already on its way, overshoot, and pump the RCM error up to the alarm. With no
-        latency (the simulated arm) it is ``q`` itself.
+        The measured ``q`` plus the displacement of the commands still in flight, through the
+        controller's latency and speed ramp, over the time that really passed: planning from
+        the measured joints alone would re-command what is already on its way, overshoot, and
+        pump the RCM error up to the alarm. With no latency (the simulated arm) it is ``q``.
+        Returned with the joint speeds (rad/s) of that moment (``None`` without a predictor).
         """
-        n = math.ceil(self.latency_s / dt - 1e-9) if dt > 0 else 0
-        while len(self._in_flight) > n:
-            self._in_flight.popleft()
-        if not self._in_flight:
-            return q, lens
-        q_pred = q + np.sum(self._in_flight, axis=0)
-        return q_pred, self.geometry.lens_state(self.backend.model.fkine(q_pred))
+        if self.predictor is None:
+            return q, None, lens
+        t_sample, qd = self._sample
+        if not self.predictor.in_flight:
+            return q, (np.zeros(6) if qd is None else qd), lens
+        q_pred, qd_pred = self.predictor.predict(t_sample, q, qd, self._controller_now() + self.latency_s)
+        return q_pred, qd_pred, self.geometry.lens_state(self.backend.model.fkine(q_pred))
 
     def measure_state(self, psi_ref: float = 0.0, tissue: TissueSurface | None = None) -> ArmMeasurement:
         """Everything one control period needs, from one backend sample.
@@ -159,8 +184,8 @@ class SafeArm:
         Raises :class:`RcmViolation` (after stopping the arm) as :meth:`measure` does;
         backend errors propagate (:class:`~scopepilot.robot.backend.BackendError`).
         """
-        self._measured()
         state = self.backend.read_state()
+        self._measured(state.qd, state.timestamp)
         q = state.q
         lens = self._lens(q)
         tissue = tissue if tissue is not None else self.safety.tissue
@@ -179,14 +204,17 @@ class SafeArm:
         The roll follows ``psi_target`` (absolute, rad) when given, else ``psi_rate`` (rad/s),
         else it is kept.
         """
-        q, lens = self._predicted(q, lens, dt)
+        q, qd_now, lens = self._predicted(q, lens)
         if psi_target is None:
             psi_target = lens.psi + (psi_rate or 0.0) * dt
         plan = self.safety.plan(q, lens, lens.p_cam + np.asarray(p_cam_dot, dtype=float) * dt, psi_target, dt)
+        if qd_now is not None and self.predictor.acceleration is not None:  # a ramping controller: what it can do
+            plan = self.safety.limit_acceleration(plan, q, lens, qd_now, self.predictor.acceleration, dt)
+        t_send = self._controller_now()
         self.backend.send_joint_velocity(plan.qd, dt)
-        if self.latency_s > 0:
-            self._in_flight.append(np.asarray(plan.qd, float) * dt)
-        self._sent = True
+        if self.predictor is not None:
+            self.predictor.sent(t_send, plan.qd)
+            self._sent = True
         return plan
 
     def execute_command(self, measured: ArmMeasurement, command: LensCommand | None, dt: float) -> MotionPlan:

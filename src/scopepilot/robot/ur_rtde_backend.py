@@ -100,6 +100,8 @@ class URBackend(RobotBackend):
         self.rate_hz = CONTROLLER_RATE_HZ[self.series]
         #: seconds between a command and its effect in the joints read back (SafeArm's predictor)
         self.command_latency_s = self.options.command_latency_periods / self.rate_hz
+        #: speedJ's ramp towards each new speed (rad/s², leading joint); servoJ follows positions
+        self.command_acceleration = self.options.acceleration if self.options.command == "speedj" else None
         self.model = calibrated_model(model, self.options.calibration)
         self.clock = clock
         self._sent = False  # a command went out since the last kick (it kicked the watchdog)
