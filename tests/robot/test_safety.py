@@ -108,6 +108,23 @@ def test_small_measured_rcm_error_is_corrected_at_the_next_step():
     assert before > 5e-4 and after < 1e-12
 
 
+@pytest.mark.parametrize("tau", [0.05, 0.008])
+def test_on_a_delayed_arm_a_measured_rcm_error_shrinks_by_dt_over_tau_each_period(tau):
+    from scopepilot.robot.safety import SafetyLayer
+
+    arm = get_robot("ur3")
+    q = arm.ikine(F5, arm.home) + np.array([0.0, 0.003, 0.0, 0.0, 0.0, 0.0])  # ~1 mm off the trocar
+    layer = SafetyLayer(arm, GEOM, SafetyLimits(rcm_alarm=0.01, rcm_correction_time=tau), command_latency_s=0.004)
+    lens = GEOM.lens_state(arm.fkine(q))
+    plan = layer.plan(q, lens, lens.p_cam, lens.psi, DT)
+    after = GEOM.rcm_error(arm.fkine(plan.q_target))
+    assert lens.rcm_error > 5e-4
+    assert after == pytest.approx((1 - DT / tau) * lens.rcm_error, rel=1e-3)
+    # without the delay (the simulated arm's default) all of it is corrected as fast as the joint speeds allow
+    exact = SafetyLayer(arm, GEOM, SafetyLimits(rcm_alarm=0.01))
+    assert GEOM.rcm_error(arm.fkine(exact.plan(q, lens, lens.p_cam, lens.psi, DT).q_target)) < 0.5 * lens.rcm_error
+
+
 def test_insertion_band_must_fit_the_scope():
     with pytest.raises(ValueError, match="insertion_max"):
         make_arm(SafetyLimits(insertion_max=0.25))

@@ -35,6 +35,7 @@ requested lens target it returns a joint target that
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Protocol
@@ -42,7 +43,7 @@ from typing import Protocol
 import numpy as np
 from pydantic import Field, model_validator
 
-from scopepilot.config import ConfigModel, Meters, MetersPerSecond, RadiansPerSecond, Ratio
+from scopepilot.config import ConfigModel, Meters, MetersPerSecond, RadiansPerSecond, Ratio, Seconds
 from scopepilot.robot import _kernels
 from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.rcm import LensState, RcmGeometry, wrap_angle
@@ -80,6 +81,11 @@ class SafetyLimits(ConfigModel):
     rcm_alarm : float
         Largest measured RCM error before the arm is stopped (m): on a real robot the
         trocar would be torn beyond a few millimetres; at most 10 mm.
+    rcm_correction_time : float, optional
+        Time constant (s) with which a measured RCM error is corrected. ``None``
+        (default): within one period on an arm without command latency (the simulated
+        one), twice the latency on one that declares it (a real controller: 8 ms on a UR
+        e-Series), where correcting it all at once meets the latency and oscillates.
 
     Every value must be finite: an infinite cap or alarm would switch that protection off.
     """
@@ -92,6 +98,7 @@ class SafetyLimits(ConfigModel):
     roll_rate_max: RadiansPerSecond = Field(math.pi, gt=0.0, le=2 * math.pi)
     rcm_tolerance: Meters = Field(1e-6, gt=0.0, le=1e-3)
     rcm_alarm: Meters = Field(0.002, gt=0.0, le=0.01)
+    rcm_correction_time: Seconds | None = Field(None, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafetyLimits":
@@ -137,15 +144,22 @@ class SafetyLayer:
     cavity : object with ``L1`` (m) and ``safety_ratio``, optional
         The world's cavity (:class:`scopepilot.control.depth.Cavity`): the floor ``L_1`` and
         the ceiling ``λ·r(θ, φ)`` of item 6 (the ceiling needs ``tissue``).
+    command_latency_s : float
+        How late the arm applies a command (s; a real controller's cycle or two): a measured
+        RCM error is then corrected gradually (``limits.rcm_correction_time``, default twice
+        the latency; :meth:`pivot`). 0 (the simulated arm): within one period.
     """
 
     #: halvings tried when the full step is out of reach
     MAX_HALVINGS = 10
     #: re-solves after scaling for joint speed
     MAX_SPEED_ITERATIONS = 6
+    #: τ of the RCM correction on an arm with command latency, in latencies: short enough that the error
+    #: a mispredicted period leaves does not pile up (τ/dt periods of it), long enough not to oscillate
+    RCM_CORRECTION_LATENCIES = 2.0
 
     def __init__(self, robot: DHRobot, geometry: RcmGeometry, limits: SafetyLimits,
-                 tissue: TissueSurface | None = None, cavity=None) -> None:
+                 tissue: TissueSurface | None = None, cavity=None, command_latency_s: float = 0.0) -> None:
         if limits.insertion_max >= geometry.L:
             raise ValueError(
                 f"safety.insertion_max ({limits.insertion_max} m) must be shorter than the laparoscope "
@@ -157,6 +171,9 @@ class SafetyLayer:
         self.tissue = tissue
         self.cavity = cavity
         self.qd_limit = robot.qd_max * limits.joint_speed_fraction
+        #: τ of the RCM correction (s; see :meth:`pivot`): the limit's, else by the arm's kind
+        self.rcm_correction_time = (limits.rcm_correction_time if limits.rcm_correction_time is not None
+                                    else self.RCM_CORRECTION_LATENCIES * command_latency_s)
         #: the least insertion a target may have (m): the hard band's, raised to the cavity's L_1
         self.insertion_floor = max(limits.insertion_min, cavity.L1) if cavity is not None else limits.insertion_min
 
@@ -213,9 +230,25 @@ class SafetyLayer:
             banded = banded or banded_again
         return p, banded or pushed
 
-    def _solve(self, q_now: np.ndarray, p: np.ndarray, psi: float) -> np.ndarray | None:
+    def pivot(self, lens_now: LensState, dt: float) -> RcmGeometry:
+        """The geometry a period's pose pivots about: the trocar, or a point short of it.
+
+        A measured RCM error ``e`` (the shaft passes ``e`` from ``p_RCM``) is corrected with the
+        time constant ``rcm_correction_time`` τ: the pose pivots about the point
+        ``p_RCM + (1 − dt/τ)·e`` between the trocar and the shaft, so the error shrinks by
+        ``dt/τ`` each period instead of all at once.
+        """
+        tau = self.rcm_correction_time
+        if not tau > dt or lens_now.rcm_error <= self.limits.rcm_tolerance:
+            return self.geometry
+        z = lens_now.z_eef
+        closest = lens_now.p_cam + float((self.geometry.p_rcm - lens_now.p_cam) @ z) * z  # on the shaft
+        p_pivot = self.geometry.p_rcm + (1.0 - dt / tau) * (closest - self.geometry.p_rcm)
+        return dataclasses.replace(self.geometry, p_rcm=p_pivot)
+
+    def _solve(self, q_now: np.ndarray, p: np.ndarray, psi: float, geometry: RcmGeometry) -> np.ndarray | None:
         try:
-            pose = self.geometry.flange_pose(p, psi)
+            pose = geometry.flange_pose(p, psi)
         except ValueError:
             return None
         sol = self.robot.ikine_nearest(pose, q_now)
@@ -263,11 +296,13 @@ class SafetyLayer:
         floor = self.clearance_floor(p_now)
         p_full, insertion_limited = self.safe_target(lens_now, p_now + step, floor)
         step = p_full - p_now
+        pivot = self.pivot(lens_now, dt)
+        gradual = pivot is not self.geometry
 
         def solve(fraction: float) -> np.ndarray | None:
             # a shortened step is made safe again: on a curved tissue the chord may dip into the clearance
             p, _ = self.safe_target(lens_now, p_now + fraction * step, floor)
-            return self._solve(q_now, p, lens_now.psi + fraction * dpsi)
+            return self._solve(q_now, p, lens_now.psi + fraction * dpsi, pivot)
 
         fraction = 1.0
         unreachable = False
@@ -307,7 +342,8 @@ class SafetyLayer:
             return self._hold(q_now, "joint position limit")
         T = self.robot.fkine(q)
         err = self.geometry.rcm_error(T)
-        allowed = max(self.limits.rcm_tolerance, lens_now.rcm_error) if correcting else self.limits.rcm_tolerance
+        tol = self.limits.rcm_tolerance
+        allowed = max(tol, lens_now.rcm_error) if correcting or gradual else tol
         if err > allowed:
             return self._hold(q_now, f"planned pose violates the RCM by {err:.2e} m")
         if self.tissue is not None:
@@ -325,6 +361,69 @@ class SafetyLayer:
             cause = "speed limit"
         return MotionPlan(q_target=q, qd=qd, fraction=fraction, cause=cause, insertion_limited=insertion_limited,
                           speed_limited=speed_limited, unreachable=unreachable)
+
+    def limit_acceleration(self, plan: MotionPlan, q_now: np.ndarray, lens_now: LensState, qd_now: np.ndarray,
+                           acceleration: float, dt: float) -> MotionPlan:
+        """``plan`` with its change of joint speed capped at what the arm's controller does in one period.
+
+        A controller that ramps towards each new speed (UR's ``speedj``: the leading joint at
+        ``acceleration`` rad/s²) does not execute a larger step of speed within the period; it
+        blends from ``qd_now`` (rad/s, the speed the arm has when the command takes effect)
+        towards it. Commanding that blend, ``q̇ = q̇_now + s·(q̇_plan − q̇_now)`` with the
+        lead's change ``a·dt``, tells the predictor what the arm will really do, so the next
+        plan does not re-command the shortfall (a planner that does pumps the RCM error
+        up: its correction meets the ramp's lag).
+
+        The trocar comes before the lens: a blend may not leave the shaft farther from the
+        trocar than ``max(rcm_tolerance, now)``. If the blend towards ``plan`` would, the
+        blend towards holding the lens still (the RCM still corrected) is tried, then the
+        plain ramp down; of those that fail too, the one with the least error is sent. The
+        result is checked for joint limits, speeds and tissue clearance, else the arm is
+        held. A hold is not blended: the controller ramps down at its own deceleration.
+        """
+        if plan.held or not acceleration > 0.0:
+            return plan
+        qd_now = np.asarray(qd_now, dtype=float)
+        q_now = np.asarray(q_now, dtype=float)
+        cap = acceleration * dt
+        if float(np.max(np.abs(plan.qd - qd_now))) <= cap:
+            return plan
+        allowed = max(self.limits.rcm_tolerance, lens_now.rcm_error)
+        candidates = []
+        for target, cause in ((plan.qd, plan.cause or "acceleration limit"), (None, "acceleration limit: lens held"),
+                              (np.zeros(6), "acceleration limit: ramping down")):
+            if target is None:  # the lens still, the trocar still corrected
+                still = self.plan(q_now, lens_now, lens_now.p_cam, lens_now.psi, dt)
+                if still.held:
+                    continue
+                target = still.qd
+            qd = _blend(qd_now, target, cap)
+            err = self.geometry.rcm_error(self.robot.fkine(q_now + qd * dt))
+            candidates.append((err, qd, cause))
+            if err <= allowed:
+                break
+        err, qd, cause = min(candidates, key=lambda c: c[0]) if candidates[-1][0] > allowed else candidates[-1]
+        q = q_now + qd * dt
+        if np.any(np.abs(qd) > self.qd_limit * (1.0 + 1e-9)):
+            return self._hold(q_now, "acceleration limit: the blended speed exceeds the joint speed limit",
+                              speed_limited=True)
+        if not self.robot.within_limits(q):
+            return self._hold(q_now, "joint position limit")
+        if self.tissue is not None:
+            T = self.robot.fkine(q)
+            floor = self.clearance_floor(lens_now.p_cam)
+            if self.tissue.clearance(T[:3, 3] + self.geometry.L * T[:3, 2]) < floor - 1e-9:
+                return self._hold(q_now, "acceleration-limited lens too close to the tissue", insertion_limited=True)
+        moved = float(np.max(np.abs(qd - qd_now))) / max(float(np.max(np.abs(plan.qd - qd_now))), 1e-300)
+        return MotionPlan(q_target=q, qd=qd, fraction=plan.fraction * min(1.0, moved), cause=cause,
+                          insertion_limited=plan.insertion_limited, speed_limited=True, unreachable=plan.unreachable)
+
+
+def _blend(qd_now: np.ndarray, qd_target: np.ndarray, cap: float) -> np.ndarray:
+    """The speed one ramping period reaches from ``qd_now`` towards ``qd_target``: the lead changes by ``cap``."""
+    dv = qd_target - qd_now
+    lead = float(np.max(np.abs(dv)))
+    return qd_target.copy() if lead <= cap else qd_now + dv * (cap / lead)
 
 
 # ------------------------------------------------------------------ calibration mode
