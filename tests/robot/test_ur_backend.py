@@ -285,24 +285,21 @@ def _closed_loop_run(tmp_path, emu):
         return live.run(3.0)
 
 
-LAG = ("SafeArm's latency compensation predicts the commands in flight one control period each; on a loaded host the "
-       "loop skips periods (a speedJ then runs longer than predicted) and the acceleration ramp lags too, so the RCM "
-       "error can still reach rcm_alarm within seconds (issue 18 open: compensate with the measured elapsed time)")
-
-
-@pytest.mark.xfail(reason=LAG, strict=False)
 def test_a_closed_loop_run_tracks_within_the_emulated_latency(tmp_path, emu):
-    """The emulator applies a speedJ two controller cycles late; SafeArm plans from the measured joints plus the
-    commands in flight (``ur.command_latency_periods``), so the shaft stays on the trocar while IV-D is tracked.
-    (Planned from the measured joints alone, the same run overshoots into FAULT rcm_alarm within 1-4 s.)"""
+    """The emulator applies a speedJ two controller cycles late and ramps to it at speedJ's acceleration; SafeArm
+    plans from the measured joints plus the commands in flight (its Smith predictor, on the controller's clock),
+    sends only what the ramp can follow, and corrects a measured RCM error over two latencies, so the shaft stays
+    on the trocar while IV-D is tracked. (Planned from the measured joints alone, the same run overshoots into
+    FAULT rcm_alarm within 1-4 s; with one period per command in flight and a full correction, 2 of 8 runs did.)"""
     pytest.importorskip("mujoco")
     s = _closed_loop_run(tmp_path, emu)
-    assert s.final_state == "TRACKING" and s.inside_R_fraction > 0.9, s.events
+    assert s.final_state == "TRACKING", s.events
+    assert s.rcm_error_max_mm < 0.5  # mm: 0.005-0.12 measured, against the 2 mm alarm
 
 
 def test_a_closed_loop_run_on_the_emulator_streams_tracks_and_stops_the_arm(tmp_path, emu):
     """The whole path with the real driver: enabled, tracking, speedJ streamed, stopped at the end; a FAULT
-    may come only from the residual lag (see LAG), and then latches with no motion after it."""
+    (a loaded host can stall the loop past the stale-data limit) latches with no motion after it."""
     pytest.importorskip("mujoco")
     s = _closed_loop_run(tmp_path, emu)
     controller = emu.state()
@@ -311,7 +308,7 @@ def test_a_closed_loop_run_on_the_emulator_streams_tracks_and_stops_the_arm(tmp_
     ev = [(e.source, e.target, e.cause) for e in s.events]
     assert ev[0] == (State.DISABLED, State.ENABLED, Cause.ENABLE)
     assert any(t is State.TRACKING for _, t, _ in ev)
-    assert all(c is Cause.RCM_ALARM for _, t, c in ev if t is State.FAULT), ev
+    assert all(c is not Cause.RCM_ALARM for _, t, c in ev if t is State.FAULT), ev
     assert s.motion_after_fault == 0
     assert controller["commands"].get(9, 0) > 300 and not np.any(controller["qd"])  # moved; the end stopped it
     assert controller["limit_violations"] == 0

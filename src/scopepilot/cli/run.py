@@ -107,7 +107,8 @@ def _print(s) -> None:
         f"{s.frames_captured} captured dropped; capture to command p50 {_fmt(s.capture_to_command_p50_ms, 1)} ms, "
         f"p99 {_fmt(s.capture_to_command_p99_ms, 1)} ms",
         f"tracking {_fmt(100 * s.tracking_fraction, 1)} % of periods; inside R {_fmt(s.inside_R_fraction, 3)}; "
-        f"pixel error mean {_fmt(s.pixel_error_mean_px, 1)} px; final state {s.final_state}",
+        f"pixel error mean {_fmt(s.pixel_error_mean_px, 1)} px; largest measured RCM error "
+        f"{_fmt(s.rcm_error_max_mm, 3)} mm; final state {s.final_state}",
     ]
     for e in s.events:
         lines.append(f"  t = {e.time - s.t_start:7.3f} s  {e.source.value} → "

@@ -90,6 +90,7 @@ class LiveStats:
     pixel_error_px: list[float] = field(default_factory=list)
     events: list = field(default_factory=list)
     nonzero_after_fault: int = 0
+    rcm_error_max: float = 0.0  # the largest measured RCM error (m)
     _last_obs: object = None
     _fault: bool = False
 
@@ -105,6 +106,8 @@ class LiveStats:
             if obs is not self._last_obs and obs.count:  # the first command from this frame
                 self.capture_to_command_s.append(p.t + p.compute_s - obs.capture_time)
         self._last_obs = obs
+        if p.measured is not None:
+            self.rcm_error_max = max(self.rcm_error_max, p.measured.lens.rcm_error)
         if p.state is State.FAULT:
             self._fault = True
         if self._fault and p.qd is not None and np.any(p.qd != 0):
@@ -193,7 +196,10 @@ class Loggers:
 # ------------------------------------------------------------------ the run
 @dataclass
 class LiveSummary:
-    """What a live run did (s, ms, px); ``as_json()`` for ``--summary``."""
+    """What a live run did (s, ms, px; ``rcm_error_max_mm``: the largest measured RCM error).
+
+    ``as_json()`` for ``--summary``.
+    """
 
     setup: str
     t_start: float
@@ -217,6 +223,7 @@ class LiveSummary:
     final_state: str
     events: list
     motion_after_fault: int
+    rcm_error_max_mm: float = math.nan
     scheduler: str = "normal"
     status: str = "ok"
     error: str | None = None
@@ -319,7 +326,7 @@ class LiveRun:
             except Exception:
                 _close(backend)
                 raise
-        arm = SafeArm(backend, s.trocar.geometry(), s.limits, tissue=s.tissue, cavity=s.cavity)
+        arm = SafeArm(backend, s.trocar.geometry(), s.limits, tissue=s.tissue, cavity=s.cavity, clock=self.clock)
         log = None
         status, error, paced = "ok", None, None
         try:
@@ -402,7 +409,8 @@ class LiveRun:
             inside_R_fraction=st.inside_R / st.scored if st.scored else math.nan,
             pixel_error_mean_px=float(np.mean(st.pixel_error_px)) if st.pixel_error_px else math.nan,
             final_state=state, events=list(st.events), motion_after_fault=st.nonzero_after_fault,
-            scheduler=self.scheduler, status=status, error=error)
+            rcm_error_max_mm=1e3 * st.rcm_error_max if st.periods else math.nan, scheduler=self.scheduler,
+            status=status, error=error)
 
 
 def _close(backend) -> None:
