@@ -12,9 +12,11 @@ they block), the driver (:class:`~scopepilot.robot.ur_rtde_backend.URBackend`) i
    receive thread.
 3. **The control period with perception running**: ``scopepilot run``'s path (LiveRun) on
    setups/ur3e-emulator.yaml (the digital twin of IV-D with the shipped detector) against the
-   emulator: period error p50/p99, skipped periods, inside R, mean pixel error.
+   emulator, and the same setup on the simulated backend, interleaved: period error p99,
+   skipped periods, inside R, mean pixel error (the emulator's over the simulated one's),
+   the largest measured RCM error.
 
-Usage: ``PYTHONPATH=src python benchmarks/bench_driver_ur.py [--seconds S] [--skip-twin]``
+Usage: ``PYTHONPATH=src python benchmarks/bench_driver_ur.py [--seconds S] [--skip-twin] [--twin-runs N]``
 """
 
 from __future__ import annotations
@@ -91,29 +93,55 @@ def _latency(kit, trials: int = 20) -> None:
           "+ one 2 ms RTDE cycle + the acceleration's first step)")
 
 
-def _twin(kit, seconds: float) -> None:
+def _simulated_setup(kit, path: Path) -> None:
+    """The same setup file with the simulated backend standing where the emulator's arm stands."""
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    data["backend"] = {"kind": "simulated", "robot": data["backend"]["robot"],
+                       "initial_joints_deg": [float(x) for x in np.degrees(kit.iv_d_start())]}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def _twin(kit, seconds: float, runs: int) -> None:
     from scopepilot.runtime.live import LiveRun
     from scopepilot.runtime.setup import load_setup
 
-    with kit.emulator() as emu, tempfile.TemporaryDirectory() as tmp:
-        path = kit.setup_file(Path(tmp), emu.host)
-        live = LiveRun(load_setup(path), keys=kit.HeldPedal())
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            s = live.run(seconds)
-    print(f"control period with perception (LiveRun, digital twin of IV-D, shipped detector, {seconds:g} s at 500 Hz "
-          f"against the emulator): period error p50 {s.period_error_p50_ms:.2f} ms, p99 {s.period_error_p99_ms:.2f} ms, "
-          f"{s.periods} periods, {s.skipped_periods} skipped; camera {s.camera_rate_hz:.1f} Hz; inside R "
-          f"{s.inside_R_fraction:.3f}; mean pixel error {s.pixel_error_mean_px:.1f} px; final state {s.final_state}")
-    faults = [f"{e.time - s.t_start:.2f} s {e.cause.value}" for e in s.events if e.target.value == "FAULT"]
-    if faults:
-        print(f"  FAULT during the run: {'; '.join(faults)} (a loaded host starves the emulator or the loop)")
+    figures = {"emulator": [], "simulated": []}
+    for _ in range(runs):  # interleaved, so that both see the same load
+        for backend in ("emulator", "simulated"):
+            with kit.emulator(realtime_priority=30) as emu, tempfile.TemporaryDirectory() as tmp:
+                path = kit.setup_file(Path(tmp), emu.host, control={"realtime_priority": 20})
+                if backend == "simulated":
+                    _simulated_setup(kit, path)
+                live = LiveRun(load_setup(path), keys=kit.HeldPedal())
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    s = live.run(seconds)
+            figures[backend].append(s)
+            faults = [f"{e.time - s.t_start:.2f} s {e.cause.value}" for e in s.events if e.target.value == "FAULT"]
+            print(f"  {backend:9s}: inside R {s.inside_R_fraction:.3f}, mean pixel error {s.pixel_error_mean_px:.1f} px, "
+                  f"largest RCM error {s.rcm_error_max_mm:.3f} mm, period error p99 {s.period_error_p99_ms:.2f} ms, "
+                  f"{s.skipped_periods} skipped, camera {s.camera_rate_hz:.1f} Hz, final {s.final_state}"
+                  + (f" (FAULT {'; '.join(faults)})" if faults else ""))
+    emu, sim = figures["emulator"], figures["simulated"]
+
+    def mean(runs, key):
+        return float(np.mean([getattr(r, key) for r in runs]))
+
+    print(f"control period with perception (LiveRun, digital twin of IV-D, shipped detector, {seconds:g} s at 500 Hz, "
+          f"{runs} runs each, interleaved): emulator inside R {mean(emu, 'inside_R_fraction'):.3f} vs simulated "
+          f"{mean(sim, 'inside_R_fraction'):.3f}; mean pixel error {mean(emu, 'pixel_error_mean_px'):.1f} vs "
+          f"{mean(sim, 'pixel_error_mean_px'):.1f} px (ratio {mean(emu, 'pixel_error_mean_px') / mean(sim, 'pixel_error_mean_px'):.2f}); "
+          f"largest RCM error {max(r.rcm_error_max_mm for r in emu):.3f} mm; emulator period error p99 "
+          f"{mean(emu, 'period_error_p99_ms'):.2f} ms; FAULT in {sum(r.final_state == 'FAULT' for r in emu)} of {runs}")
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--skip-twin", action="store_true")
+    p.add_argument("--twin-runs", type=int, default=3, help="runs of each backend (emulator, simulated)")
     a = p.parse_args(argv if argv is not None else [])
     try:
         import rtde_control  # noqa: F401
@@ -126,7 +154,7 @@ def main(argv=None) -> None:
     _rate(kit, a.seconds)
     _latency(kit)
     if not a.skip_twin:
-        _twin(kit, 2 * a.seconds)
+        _twin(kit, 2 * a.seconds, a.twin_runs)
 
 
 if __name__ == "__main__":
