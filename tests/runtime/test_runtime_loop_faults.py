@@ -216,3 +216,62 @@ def test_an_rcm_alarm_faults_and_the_safe_arm_stops():
     assert periods[0].measured is None and math.isfinite(periods[0].t)
     assert all(not np.any(qd) for qd in sent_after(rig, periods[0].t))
     log_is_complete(rig)
+
+
+# ---------------------------------------------------------------- the operator's reset asks the arm to recover
+class ArmRecovery:
+    """A ``recover()`` for the simulated arm, as a real driver's: it clears what the arm holds, never an e-stop."""
+
+    def __init__(self, sim) -> None:
+        self.sim, self.calls = sim, 0
+
+    def __call__(self) -> None:
+        from scopepilot.robot.backend import MotionRefused
+
+        self.calls += 1
+        if self.sim.faults.emergency:
+            raise MotionRefused("an emergency stop is never cleared by software: release the button")
+        self.sim.faults.clear()
+
+
+def test_a_reset_of_a_protective_stop_recovers_the_arm_then_disables_and_a_fresh_enable_moves():
+    op = Resettable()
+    rig = tracking_rig(operator=op)
+    rig.sim.recover = recovery = ArmRecovery(rig.sim)
+    t_fault = rig.t
+    rig.sim.faults.protective_stop()
+    rig.run(0.1)
+    assert rig.supervisor.state.state is State.FAULT and recovery.calls == 0  # only the operator recovers
+    t_reset = round(rig.t, 6)
+    op.press[t_reset] = OperatorCommands(reset=True)
+    op.press[round(t_reset + 5 * DT, 6)] = OperatorCommands(enable=True)
+    periods = rig.run(0.4)
+    assert recovery.calls == 1
+    assert periods[0].state is State.DISABLED and periods[0].decision.events[0].cause is Cause.RESET
+    assert all(not np.any(qd) for ts, qd in rig.backend.sent if t_fault <= ts < t_reset + 5 * DT - 1e-9)
+    assert periods[-1].state is State.TRACKING and any(np.any(qd) for qd in sent_after(rig, t_reset + 5 * DT))
+    log_is_complete(rig)
+
+
+def test_a_reset_never_clears_an_e_stop_and_says_why():
+    op = Resettable()
+    rig = tracking_rig(operator=op)
+    rig.sim.recover = recovery = ArmRecovery(rig.sim)
+    rig.sim.faults.emergency_stop()
+    rig.run(0.1)
+    op.press[round(rig.t, 6)] = OperatorCommands(reset=True)
+    periods = rig.run(0.1)
+    assert recovery.calls == 1 and all(p.state is State.FAULT for p in periods)
+    assert "recovery refused" in periods[1].error and "emergency stop" in periods[1].error
+
+
+def test_a_reset_of_a_fault_the_arm_does_not_hold_does_not_call_recovery():
+    op = Resettable()
+    rig = tracking_rig(operator=op, watchdog_s=None)
+    rig.sim.recover = recovery = ArmRecovery(rig.sim)
+    rig.sim._q = rig.sim._q + np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0])  # pushed off the trocar: the RCM alarm
+    rig.run(0.05)
+    assert rig.supervisor.state.state is State.FAULT and rig.supervisor.state.cause is Cause.RCM_ALARM
+    op.press[round(rig.t, 6)] = OperatorCommands(reset=True)
+    periods = rig.run(0.05)
+    assert recovery.calls == 0 and all(p.state is State.FAULT for p in periods)  # the alarm still holds

@@ -326,6 +326,9 @@ class ControlLoop:
         if obs.detected and obs.capture_time > self._tips_time:
             self._tips_time = obs.capture_time
         enabled, commands = self.operator.poll(now, self.supervisor.state.state)
+        if commands.reset and self.supervisor.state.state is State.FAULT and self._recover(status):
+            measured, status, rcm_alarm, again = self._measure()  # the reset then sees the arm as it now is
+            error = again or error
         inputs = SupervisorInputs(enabled=enabled, frame_age_s=now - obs.capture_time,
                                   tips_age_s=now - self._tips_time, perception_error=obs.error is not None,
                                   backend=status, watchdog_missed=self._watchdog_missed(now),
@@ -362,6 +365,29 @@ class ControlLoop:
                 connected = False
         flags = self._flags if connected is None else (False, *self._flags[1:])
         return measured, _status(*flags, error is not None), rcm_alarm, error
+
+    def _recover(self, status: BackendStatus) -> bool:
+        """An operator's reset of a FAULT that the arm itself holds first asks the arm to recover.
+
+        The backend's ``recover()`` (a UR: wait out the protective stop, unlock it through the
+        dashboard, re-upload the script, re-arm the watchdog; a myCobot: reopen the link, clear
+        a collision) is called only from here, so recovery is always operator-initiated. It
+        blocks the loop (seconds; the periods it spans are skipped, the arm stands still in
+        FAULT). It raises for an e-stop, which software never clears: its message is reported
+        and the FAULT stays. True when the arm was recovered.
+        """
+        recover = getattr(self.backend, "recover", None)
+        held_by_arm = (not status.connected or status.protective_stop or status.emergency_stop
+                       or not status.program_running or bool(getattr(self.backend, "watchdog_expired", False)))
+        if recover is None or not held_by_arm:
+            return False
+        try:
+            recover()
+        except Exception as exc:  # noqa: BLE001  the FAULT stays; the operator reads why
+            self._error = f"recovery refused: {type(exc).__name__}: {exc}"
+            return False
+        self._last_step = None  # the pause was the operator's, not a missed watchdog kick
+        return True
 
     def _watchdog_missed(self, now: float) -> bool:
         if self.watchdog_s is None:
