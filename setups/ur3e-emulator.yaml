@@ -7,8 +7,8 @@
 # digital twin, rendered every frame from the joints the emulator reports. A UR arm starts where it
 # stands (no initial joints here: they are read at connect and checked against the trocar and the
 # band). A real arm never enables itself: enable from the console page (--console) or the pedal.
-# On a real UR3e: set host to the controller's address, and copy its factory calibration into
-# backend.ur.calibration (docs/hardware.md).
+# On a real UR3e: set host to the controller's address; the driver reads the arm's factory
+# calibration from its port 30001 at connect (docs/hardware.md).
 name: ur3e-emulator
 units: m
 backend:

@@ -35,13 +35,15 @@ def arm(emu):
 
 
 # ---------------------------------------------------------------- the contract
-def test_connect_reads_the_joints_where_the_arm_stands_and_warns_without_calibration(emu):
+def test_connect_reads_the_joints_where_the_arm_stands_and_the_calibration_from_the_controller(emu):
     from scopepilot.robot.ur3e import UR3e
     from scopepilot.robot.ur_rtde_backend import URBackend
 
-    with pytest.warns(UserWarning, match="no factory calibration applied.*RCM error"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # the controller's table is read: no warning
         b = URBackend(emu.host, UR3e())
     try:
+        assert b.calibration_source == "controller"
         s = b.read_state()
         np.testing.assert_allclose(b.read_joints(), kit.iv_d_start(), atol=1e-12)
         assert s.connected and s.program_running and s.can_move and s.faults() == ()
@@ -50,6 +52,38 @@ def test_connect_reads_the_joints_where_the_arm_stands_and_warns_without_calibra
         assert b.read_state().timestamp > t0  # the controller's clock, advancing
     finally:
         b.close()
+
+
+def test_the_arms_own_factory_calibration_is_applied_from_port_30001():
+    from scopepilot.robot.ur3e import UR3e
+    from scopepilot.robot.ur_rtde_backend import URBackend
+
+    deltas = {"delta_a": [0, 0.0006, -0.0004, 0, 0, 0], "delta_d": [0.0003, 0.012, -0.012, 0.0002, 0, 0],
+              "delta_theta": [0, 0.001, -0.0005, 0, 0, 0.002]}  # UR's paired upper-arm d-offsets are centimetres
+    with kit.emulator(calibration=deltas) as cal:
+        b = URBackend(cal.host, UR3e())
+        try:
+            q = b.read_joints()
+            nominal, measured = UR3e().fkine(q), b.model.fkine(q)
+            from scopepilot.robot.ur_options import DHCalibration, calibrated_model
+
+            truth = calibrated_model(UR3e(), DHCalibration(**deltas)).fkine(q)
+            assert b.calibration_source == "controller"
+            assert np.abs(measured[:3, 3] - truth[:3, 3]).max() < 1e-9  # the arm's own flange, to the nanometre
+            assert np.abs(nominal[:3, 3] - truth[:3, 3]).max() > 5e-4  # the nominal table is off by more than 0.5 mm
+        finally:
+            b.close()
+
+
+def test_without_a_calibration_to_read_the_driver_warns_and_says_why(emu):
+    from scopepilot.robot.ur3e import UR3e
+    from scopepilot.robot.ur_options import URDriverOptions
+    from scopepilot.robot.ur_rtde_backend import URBackend
+
+    with pytest.warns(UserWarning, match="no factory calibration applied .*read_calibration is off.*RCM error"):
+        b = URBackend(emu.host, UR3e(), URDriverOptions(read_calibration=False))
+    assert b.calibration_source is None and np.array_equal(b.model.d, UR3e().d)
+    b.close()
 
 
 def test_a_cb3_model_on_an_e_series_controller_is_refused_naming_the_fix(emu):

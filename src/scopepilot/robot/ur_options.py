@@ -12,7 +12,8 @@ Kept apart from the driver so that a setup validates without ur-rtde installed::
         stop_deceleration: 10.0    # rad/s², speedStop
         stale_after_s: 0.05        # a timestamp that has not advanced this long is a lost link
         safety_check_s: null       # or s: isJointsWithinSafetyLimits that often too (a round trip)
-        calibration:               # the arm's factory calibration (delta D-H), none: nominal table
+        read_calibration: true     # no calibration below: read it from the controller (port 30001)
+        calibration:               # the arm's factory calibration (delta D-H), none: the controller's
           delta_a: [0, 0, 0, 0, 0, 0]        # m
           delta_d: [0, 0, 0, 0, 0, 0]        # m
           delta_alpha: [0, 0, 0, 0, 0, 0]    # rad
@@ -61,7 +62,8 @@ class DHCalibration(ConfigModel):
     """The factory calibration of one arm: deltas added to the nominal D-H table.
 
     The controller holds it (PolyScope's ``calibration.conf``; the primary interface's
-    "kinematics info" package); ur-rtde does not read it, so the setup carries it.
+    "kinematics info" package, which the driver reads at connect:
+    :mod:`scopepilot.robot.ur_primary`); ur-rtde does not read it. A setup may carry it too.
     """
 
     delta_a: tuple[Meters, Meters, Meters, Meters, Meters, Meters] = (0.0,) * 6
@@ -91,6 +93,8 @@ class URDriverOptions(ConfigModel):
     command_latency_periods: int = Field(
         2, ge=0, le=20, description="controller cycles between a command and its effect in the joints read back: "
         "the safety layer plans from the measured joints plus the commands in flight (robot/safe_arm.py)")
+    read_calibration: bool = Field(True, description="without calibration: read the arm's factory calibration "
+                                   "from the controller's primary interface (port 30001) at connect")
     calibration: DHCalibration | None = None
 
 

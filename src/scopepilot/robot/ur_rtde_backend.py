@@ -47,6 +47,7 @@ import numpy as np
 from scopepilot.robot.backend import ArmState, BackendError, ConnectionLost, MotionRefused, RobotBackend
 from scopepilot.robot.dh import DHRobot
 from scopepilot.robot.ur_options import CONTROLLER_RATE_HZ, URDriverOptions, calibrated_model, series_of
+from scopepilot.robot.ur_primary import CalibrationUnavailable, calibration_from, read_kinematics
 
 ROBOT_MODE_RUNNING = 7
 #: safety modes that stop the arm and need an operator, other than protective stop and e-stop
@@ -54,10 +55,10 @@ SAFETY_STOPS = {5: "safeguard stop", 8: "safety violation", 9: "safety fault", 1
                 13: "three-position enabling stop"}
 EMERGENCY_SAFETY_MODES = {6, 7}
 NO_CALIBRATION_WARNING = (
-    "UR driver: no factory calibration applied (backend.ur.calibration); the nominal D-H table of {robot} differs "
+    "UR driver: no factory calibration applied ({reason}); the nominal D-H table of {robot} differs "
     "from this arm's own by up to a few millimetres and tenths of a degree, so the computed lens pose and the "
     "RCM error are off by as much (a lens 0.2 m out: millimetres at the trocar). Copy the calibration from the "
-    "controller (calibration.conf, or the primary interface's kinematics info) into the setup.")
+    "controller (calibration.conf, or the primary interface's kinematics info) into backend.ur.calibration.")
 
 
 def _clients():
@@ -126,8 +127,19 @@ class URBackend(RobotBackend):
         except Exception as err:  # noqa: BLE001  ur-rtde raises RuntimeError for every connection failure
             raise BackendError(f"backend.host: cannot open the UR controller at {host} ({err}); check the address, "
                                "that the arm is powered, brakes released and in remote control") from None
-        if self.options.calibration is None:
-            warnings.warn(NO_CALIBRATION_WARNING.format(robot=model.name), UserWarning, stacklevel=2)
+        #: where the factory calibration came from: "setup", "controller", or None (the nominal table)
+        self.calibration_source = "setup" if self.options.calibration is not None else None
+        if self.calibration_source is None:
+            reason = "backend.ur.calibration is empty and read_calibration is off"
+            if self.options.read_calibration:
+                try:
+                    self.model = calibrated_model(model, calibration_from(read_kinematics(host), model))
+                    self.calibration_source = "controller"
+                except CalibrationUnavailable as err:
+                    reason = f"backend.ur.calibration is empty and {err}"
+            if self.calibration_source is None:
+                warnings.warn(NO_CALIBRATION_WARNING.format(robot=model.name, reason=reason), UserWarning,
+                              stacklevel=2)
         self.read_state()
 
     def _check_series(self, version: str) -> None:

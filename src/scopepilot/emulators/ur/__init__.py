@@ -8,6 +8,7 @@ The real client library (ur-rtde's ``RTDEControlInterface``, ``RTDEReceiveInterf
 - :mod:`.control_script` — the uploaded control script's register protocol;
 - :mod:`.script_server` — ports 30002/30003: the script upload;
 - :mod:`.dashboard` — port 29999;
+- :mod:`.primary_server` — port 30001: the kinematics info (the factory calibration);
 - :mod:`.arm` — the arm, acceleration-limited with a command latency;
 - :mod:`.controller` — the controller's cycle, safety system, program state, watchdog;
 - :mod:`.faults` — fault injection; :mod:`.emulator` — one emulator, all of it together.

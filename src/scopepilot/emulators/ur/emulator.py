@@ -1,4 +1,4 @@
-"""One UR controller emulator on one loopback address: the controller's cycle and its four servers.
+"""One UR controller emulator on one loopback address: the controller's cycle and its five servers.
 
 Examples
 --------
@@ -16,12 +16,14 @@ from scopepilot.emulators.ur.controller import URController
 from scopepilot.emulators.ur.dashboard import DashboardServer
 from scopepilot.emulators.ur.faults import URFaults
 from scopepilot.emulators.ur.links import Link, Listener
+from scopepilot.emulators.ur.primary_server import PrimaryServer
 from scopepilot.emulators.ur.rtde_server import RTDEServer
 from scopepilot.emulators.ur.script_server import ScriptServer
 from scopepilot.robot.dh import DHRobot
+from scopepilot.robot.ur_options import DHCalibration, calibrated_model
 
 #: the controller's fixed ports (ur-rtde connects to these)
-RTDE_PORT, DASHBOARD_PORT, SECONDARY_PORT, REALTIME_PORT = 30004, 29999, 30002, 30003
+RTDE_PORT, DASHBOARD_PORT, PRIMARY_PORT, SECONDARY_PORT, REALTIME_PORT = 30004, 29999, 30001, 30002, 30003
 
 
 class UREmulator:
@@ -43,31 +45,39 @@ class UREmulator:
         The dashboard refuses to unlock a protective stop for this long (s; 5 on the arm).
     rtde_port : int
         30004 for ur-rtde; 0 binds every server on a free port (for tests of the emulator alone).
+    calibration : dict, optional
+        The arm's factory calibration (:class:`~scopepilot.robot.ur_options.DHCalibration`'s
+        fields, m and rad): the emulated arm is the calibrated one, and the primary interface
+        (port 30001) reports its table. Default the nominal table.
     """
 
     def __init__(self, host: str, model: DHRobot, q0, *, series: str = "e-series", latency_periods: int = 2,
-                 unlock_delay_s: float = 5.0, rtde_port: int = RTDE_PORT) -> None:
+                 unlock_delay_s: float = 5.0, rtde_port: int = RTDE_PORT, calibration: dict | None = None) -> None:
         self.host = host
+        if calibration is not None:
+            model = calibrated_model(model, DHCalibration(**calibration))
         self.controller = URController(model, q0, series=series, latency_periods=latency_periods,
                                        unlock_delay_s=unlock_delay_s)
         self.link = Link()
         self.rtde = RTDEServer(self.controller)
         self.dashboard = DashboardServer(self.controller)
         self.scripts = ScriptServer(self.controller)
+        self.primary = PrimaryServer(self.controller)
         self.faults = URFaults(self)
         fixed = rtde_port != 0
         self._ports = {"rtde": rtde_port, "dashboard": DASHBOARD_PORT if fixed else 0,
+                       "primary": PRIMARY_PORT if fixed else 0,
                        "secondary": SECONDARY_PORT if fixed else 0, "realtime": REALTIME_PORT if fixed else 0}
         self._listeners: list[Listener] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     def start(self) -> "UREmulator":
-        """Bind the four ports, start the controller's cycle; ready for clients on return."""
+        """Bind the five ports, start the controller's cycle; ready for clients on return."""
         c = self.controller
         c.model.fkine(c.arm.q)  # load the compiled kinematics now, not in the first cycle (under the lock)
         c.model.within_limits(c.arm.q)
-        serve = {"rtde": self.rtde.serve, "dashboard": self.dashboard.serve,
+        serve = {"rtde": self.rtde.serve, "dashboard": self.dashboard.serve, "primary": self.primary.serve,
                  "secondary": self.scripts.serve, "realtime": self.scripts.serve}
         try:
             for name, port in self._ports.items():
@@ -96,4 +106,4 @@ class UREmulator:
         self.stop()
 
 
-__all__ = ["UREmulator", "RTDE_PORT", "DASHBOARD_PORT", "SECONDARY_PORT", "REALTIME_PORT"]
+__all__ = ["UREmulator", "RTDE_PORT", "DASHBOARD_PORT", "PRIMARY_PORT", "SECONDARY_PORT", "REALTIME_PORT"]
