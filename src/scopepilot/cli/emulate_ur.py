@@ -1,4 +1,4 @@
-"""``scopepilot emulate ur``: a UR controller (RTDE, ur-rtde's control script, the dashboard) on a loopback address."""
+"""``scopepilot emulate ur``: a UR controller (RTDE, ur-rtde's control script, the dashboard, port 30001) on loopback."""
 
 from __future__ import annotations
 
@@ -55,7 +55,8 @@ def _start_joints(robot, scenario: str, joints_deg: Optional[str]) -> np.ndarray
         "Emulate a Universal Robots controller on a loopback address: RTDE on port 30004 (the e-Series' 500 Hz "
         "or the CB3's 125 Hz), the script ports 30002/30003 running ur-rtde's uploaded control script through "
         "its RTDE registers (speedJ, servoJ, speedStop, the RTDE watchdog, isJointsWithinSafetyLimits), the "
-        "dashboard on 29999. ur-rtde's RTDEControlInterface and RTDEReceiveInterface run against it unchanged. "
+        "dashboard on 29999, the primary interface's kinematics info (the arm's D-H table, which the driver reads "
+        "as the factory calibration) on 30001. ur-rtde's RTDEControlInterface and RTDEReceiveInterface run against it unchanged. "
         "The emulated arm moves with the project's kinematic model, acceleration-limited, two controller periods "
         "behind the commands. It stands at --scenario's start pose (default IV-D, where "
         "setups/ur3e-emulator.yaml expects it) or at --joints-deg. While it runs, type a fault on stdin: "
@@ -92,7 +93,7 @@ def emulate_ur(
         fail(f"--host: {err}")
     c = emu.controller
     console.print(escape(f"emulate ur: {robot} ({c.series}, {c.rate_hz:g} Hz) on {host} (RTDE 30004, dashboard "
-                         f"29999, scripts 30002/30003), joints {np.round(np.degrees(q0), 2).tolist()} deg; "
+                         f"29999, primary 30001, scripts 30002/30003), joints {np.round(np.degrees(q0), 2).tolist()} deg; "
                          "Ctrl-C stops"))
     try:
         for line in sys.stdin:
