@@ -402,7 +402,8 @@ class SafetyLayer:
             candidates.append((err, qd, cause))
             if err <= allowed:
                 break
-        err, qd, cause = min(candidates, key=lambda c: c[0]) if candidates[-1][0] > allowed else candidates[-1]
+        # the first within the allowance (the loop stopped there), else the least error of all
+        _, qd, cause = candidates[-1] if candidates[-1][0] <= allowed else min(candidates, key=lambda c: c[0])
         q = q_now + qd * dt
         if np.any(np.abs(qd) > self.qd_limit * (1.0 + 1e-9)):
             return self._hold(q_now, "acceleration limit: the blended speed exceeds the joint speed limit",
