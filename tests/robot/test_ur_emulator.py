@@ -156,3 +156,17 @@ def test_the_emulate_command_refuses_a_non_loopback_address_in_one_line():
     assert "--host: the emulator binds a loopback address" in " ".join(res.output.split())
     res = CliRunner().invoke(app, ["emulate", "ur", "--robot", "ur5"])
     assert res.exit_code == 2 and "--robot: choose one of ['ur3', 'ur3e']" in " ".join(res.output.split())
+
+
+@pytest.mark.parametrize("command, option, text, says", [
+    ("ur", "--joints-deg", "1,2,x,4,5,6", "six numbers in degrees separated by commas"),
+    ("ur", "--joints-deg", "1,2,3", "six finite angles in degrees"),
+    ("mycobot", "--angles", "0,0,nan,0,0,0", "six finite angles in degrees (J1…J6)"),
+])
+def test_the_emulate_commands_refuse_bad_start_angles_in_one_line(command, option, text, says):
+    import scopepilot.cli.emulate_mycobot  # noqa: F401
+    import scopepilot.cli.emulate_ur  # noqa: F401
+    from scopepilot.cli import app
+
+    res = CliRunner().invoke(app, ["emulate", command, option, text])
+    assert res.exit_code == 2 and f"{option}: {says}, got {text!r}" in " ".join(res.output.split())

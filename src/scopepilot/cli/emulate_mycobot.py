@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import threading
 from pathlib import Path
 from typing import Optional
@@ -13,6 +12,7 @@ from rich.markup import escape
 
 from scopepilot.cli.emulate import emulate_app
 from scopepilot.cli.errors import fail
+from scopepilot.cli.options import six_angles_deg
 
 console = Console(stderr=True, soft_wrap=True)
 
@@ -21,13 +21,7 @@ def _start_angles(setup: Optional[Path], angles: Optional[str]) -> list[float]:
     if setup is not None and angles is not None:
         fail("--setup, --angles: give one of them (where the emulated arm starts)")
     if angles is not None:
-        try:
-            values = [float(a) for a in angles.split(",")]
-        except ValueError:
-            fail(f"--angles: six numbers in degrees separated by commas, got {angles!r}")
-        if len(values) != 6 or not all(math.isfinite(v) for v in values):
-            fail(f"--angles: six finite angles in degrees (J1…J6), got {angles!r}")
-        return values
+        return six_angles_deg("--angles", angles, " (J1…J6)")
     if setup is not None:
         from scopepilot.robot.mycobot_pro600 import MyCobotPro600
         from scopepilot.robot.mycobot_protocol import vendor_from_q

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from typing import Optional
 
@@ -13,6 +12,7 @@ from rich.markup import escape
 
 from scopepilot.cli.emulate import emulate_app
 from scopepilot.cli.errors import fail
+from scopepilot.cli.options import six_angles_deg
 
 console = Console(stderr=True, soft_wrap=True)
 
@@ -32,13 +32,7 @@ COMMANDS = {
 
 def _start_joints(robot, scenario: str, joints_deg: Optional[str]) -> np.ndarray:
     if joints_deg is not None:
-        try:
-            values = [float(v) for v in joints_deg.split(",")]
-        except ValueError:
-            fail(f"--joints-deg: six numbers in degrees separated by commas, got {joints_deg!r}")
-        if len(values) != 6 or not all(math.isfinite(v) for v in values):
-            fail(f"--joints-deg: six finite angles in degrees, got {joints_deg!r}")
-        return np.radians(values)
+        return np.radians(six_angles_deg("--joints-deg", joints_deg))
     from scopepilot.sim.scenario import BUILTIN_SCENARIOS, builtin_scenario
 
     if scenario not in BUILTIN_SCENARIOS:

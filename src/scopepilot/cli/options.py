@@ -6,6 +6,7 @@ These give the one-line ``error: --width: ...`` of :func:`scopepilot.cli.errors.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 from scopepilot.cli.errors import fail
@@ -39,3 +40,15 @@ def choice_parser(option: str, choices: tuple[str, ...]) -> Callable[[str], str]
             fail(f"{option}: must be one of {', '.join(choices)}, got {text!r}")
         return value
     return parse
+
+
+def six_angles_deg(option: str, text: str, joints: str = "") -> list[float]:
+    """Six finite joint angles in degrees, separated by commas (``joints``: how to name them,
+    e.g. ``" (J1…J6)"``); anything else fails in one line naming ``option``."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        fail(f"{option}: six numbers in degrees separated by commas, got {text!r}")
+    if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        fail(f"{option}: six finite angles in degrees{joints}, got {text!r}")
+    return values
