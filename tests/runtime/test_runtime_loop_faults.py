@@ -275,3 +275,19 @@ def test_a_reset_of_a_fault_the_arm_does_not_hold_does_not_call_recovery():
     op.press[round(rig.t, 6)] = OperatorCommands(reset=True)
     periods = rig.run(0.05)
     assert recovery.calls == 0 and all(p.state is State.FAULT for p in periods)  # the alarm still holds
+
+
+def _interrupt_inside_compiled_code() -> SystemError:
+    """What numba's dispatcher raises when Ctrl-C or SIGTERM lands while it runs (seen in a compare run)."""
+    err = SystemError("CPUDispatcher(<function ik_solve>) returned a result with an exception set")
+    err.__cause__ = KeyboardInterrupt()
+    return err
+
+
+@pytest.mark.parametrize("method", ["read_state", "send_joint_velocity"])
+def test_an_interrupt_inside_compiled_code_ends_the_run_as_an_interrupt_not_a_fault(method):
+    rig = tracking_rig()
+    rig.sim.faults.raise_on_next_call(_interrupt_inside_compiled_code(), method=method)
+    with pytest.raises(KeyboardInterrupt):
+        rig.run(0.1)
+    assert rig.supervisor.state.state is not State.FAULT

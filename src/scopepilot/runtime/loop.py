@@ -256,6 +256,14 @@ def _status(connected: bool, protective: bool, emergency: bool, program: bool, e
                          program_running=program, error=error)
 
 
+def _reraise_interrupt(exc: Exception) -> None:
+    """Ctrl-C or SIGTERM that lands inside compiled code (numba's kinematics) comes back as a
+    ``SystemError`` caused by the :class:`KeyboardInterrupt`: that is the operator's interrupt,
+    not a backend fault, and must end the run as one (marked interrupted), not as a FAULT."""
+    if isinstance(exc.__cause__, KeyboardInterrupt):
+        raise exc.__cause__
+
+
 def _idle_plan(q: np.ndarray) -> MotionPlan:
     """The plan of a period that moves nothing."""
     return MotionPlan(q_target=q, qd=np.zeros(6), fraction=0.0, cause=None, insertion_limited=False,
@@ -360,6 +368,7 @@ class ControlLoop:
             self._moving = False
             return None, _status(*self._flags, error is not None), True, error or str(exc)
         except Exception as exc:  # noqa: BLE001  a backend that raises is a fault, whatever it raised
+            _reraise_interrupt(exc)
             measured, error = None, f"{type(exc).__name__}: {exc}"
             if isinstance(exc, ConnectionLost):
                 connected = False
@@ -384,6 +393,7 @@ class ControlLoop:
         try:
             recover()
         except Exception as exc:  # noqa: BLE001  the FAULT stays; the operator reads why
+            _reraise_interrupt(exc)
             self._error = f"recovery refused: {type(exc).__name__}: {exc}"
             return False
         self._last_step = None  # the pause was the operator's, not a missed watchdog kick
@@ -424,6 +434,7 @@ class ControlLoop:
         try:
             plan = self.arm.execute_command(measured, command, self.dt)
         except Exception as exc:  # noqa: BLE001  planned or sent, it failed: stop now, fault next period
+            _reraise_interrupt(exc)
             self._error = f"{type(exc).__name__}: {exc}"
             self._call(self.backend.stop)
             self._moving = False
@@ -437,6 +448,7 @@ class ControlLoop:
             fn(*args)
             return True
         except Exception as exc:  # noqa: BLE001
+            _reraise_interrupt(exc)
             self._error = self._error or f"{type(exc).__name__}: {exc}"
             return False
 
