@@ -37,6 +37,55 @@ def test_rtde_packages_round_trip_big_endian():
     assert rc.variable_type("input_double_register_48") == "NOT_FOUND"  # 0…47 only
 
 
+def test_an_output_recipe_packs_sampled_outputs_live_registers_and_zeros_for_the_rest():
+    from scopepilot.emulators.ur.control_script import Registers
+    from scopepilot.emulators.ur.rtde_server import _OutputRecipe
+
+    names = ["timestamp", "actual_q", "output_int_register_2", "output_double_register_5",
+             "output_bit_register_64", "actual_current"]
+    types = [rc.variable_type(n) for n in names]
+    regs = Registers()
+    recipe = _OutputRecipe(names, types, regs, sampled={"timestamp", "actual_q"})
+    sample = {"timestamp": 1.25, "actual_q": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]}
+    regs.output_int[2], regs.output_double[5] = 7, -3.5  # registers are read when packed, not at set-up
+    assert rc.unpack_values(types, recipe.pack(sample)) == [1.25, sample["actual_q"], 7, -3.5, False, [0.0] * 6]
+    regs.output_int[2] = 2
+    assert rc.unpack_values(types, recipe.pack(sample))[2] == 2
+
+
+def test_a_client_that_stops_reading_never_blocks_the_sender_and_loses_nothing_in_order():
+    import socket
+
+    from scopepilot.emulators.ur.links import Client, Link
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    peer = socket.create_connection(listener.getsockname())
+    server, _ = listener.accept()
+    listener.close()
+    link = Link()
+    client = Client(server, link, "test")
+    try:
+        message = bytes(range(256)) * 64  # 16 KiB: the socket buffers fill within a few dozen
+        t0 = time.perf_counter()
+        for k in range(200):  # 3.2 MiB while the peer reads nothing
+            client.send(bytes([k]) + message)
+        assert time.perf_counter() - t0 < 1.0  # the controller's cycle is not held by a stalled client
+        link.reply_delay_s = 0.01  # slow replies go through the sender thread, after what is queued
+        client.send(b"last")
+        received = bytearray()
+        peer.settimeout(5.0)
+        expected = 200 * (1 + len(message)) + 4
+        while len(received) < expected:
+            received += peer.recv(1 << 16)
+        for k in range(200):
+            chunk = received[k * (1 + len(message)):(k + 1) * (1 + len(message))]
+            assert chunk[0] == k and chunk[1:] == message
+        assert bytes(received[-4:]) == b"last"
+    finally:
+        client.close()
+        peer.close()
+
+
 def test_the_emulated_arm_obeys_the_latency_and_the_acceleration():
     arm = EmulatedArm(UR3e(), UR3e().home, period_s=0.002, latency_periods=2)
     arm.speedj(np.array([0.2, -0.1, 0, 0, 0, 0]), acceleration=2.0)  # 0.2 rad/s at 2 rad/s²: 0.1 s ramp

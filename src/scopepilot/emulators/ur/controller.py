@@ -208,10 +208,11 @@ class URController:
         else:
             safety_mode, safety_bits = SAFETY_NORMAL, 1
         T = self.model.fkine(self.arm.q)
+        tcp = [*T[:3, 3], *_axis_angle(T[:3, :3])]
+        q, qd = list(self.arm.q), list(self.arm.qd)
         return {
-            "timestamp": self.time, "actual_q": list(self.arm.q), "actual_qd": list(self.arm.qd),
-            "target_q": list(self.arm.q), "target_qd": list(self.arm.qd),
-            "actual_TCP_pose": [*T[:3, 3], *_axis_angle(T[:3, :3])], "target_TCP_pose": [*T[:3, 3], *_axis_angle(T[:3, :3])],
+            "timestamp": self.time, "actual_q": q, "actual_qd": qd, "target_q": q, "target_qd": qd,
+            "actual_TCP_pose": tcp, "target_TCP_pose": tcp,
             "robot_mode": self.robot_mode, "safety_mode": safety_mode, "safety_status": safety_mode,
             "safety_status_bits": safety_bits, "robot_status_bits": bits,
             "runtime_state": RUNTIME_PLAYING if self.script is not None else RUNTIME_STOPPED,

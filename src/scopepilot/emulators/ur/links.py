@@ -42,13 +42,22 @@ class Link:
 
 
 class Client:
-    """One connected client: a socket and a sender thread that holds each message for the link's delay."""
+    """One connected client: a socket, and a sender thread for what cannot leave at once.
+
+    A message leaves from the caller's thread when the link has no delay and nothing is
+    queued before it (a 500 Hz stream otherwise costs a thread hand-off per package, a
+    quarter of a core on a small host, taken from the client's side of the test); a delayed
+    reply, or the rest of a message the socket cannot take now (a client that stopped
+    reading), goes to the sender thread, in order, so the controller's cycle never blocks.
+    """
 
     def __init__(self, sock: socket.socket, link: Link, name: str) -> None:
         self.sock = sock
         self.link = link
         self.closed = threading.Event()
         self._out: queue.Queue = queue.Queue()
+        self._lock = threading.Lock()
+        self._pending = 0  # messages handed to the sender thread and not yet sent
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         with link.lock:
             link.clients.add(self)
@@ -56,8 +65,22 @@ class Client:
         self._sender.start()
 
     def send(self, data: bytes) -> None:
-        if not self.closed.is_set() and self.link.up:  # a dropped link loses what is sent
-            self._out.put((time.perf_counter() + self.link.reply_delay_s, data))
+        if self.closed.is_set() or not self.link.up:  # a dropped link loses what is sent
+            return
+        delay = self.link.reply_delay_s
+        with self._lock:
+            if delay <= 0 and self._pending == 0:
+                try:
+                    data = data[self.sock.send(data, socket.MSG_DONTWAIT):]
+                except BlockingIOError:
+                    pass
+                except OSError:
+                    self.close()
+                    return
+                if not data:
+                    return
+            self._pending += 1
+            self._out.put((time.perf_counter() + delay, data))
 
     def _send_loop(self) -> None:
         while not self.closed.is_set():
@@ -72,6 +95,8 @@ class Client:
                 self.sock.sendall(data)
             except OSError:
                 self.close()
+            with self._lock:
+                self._pending -= 1
 
     def recv_exact(self, n: int) -> bytes | None:
         buf = b""

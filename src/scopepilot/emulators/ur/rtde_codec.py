@@ -114,7 +114,8 @@ def variable_type(name: str, *, inputs: bool = False) -> str:
     return table.get(name, "NOT_FOUND")
 
 
-def _struct(types: list[str]) -> struct.Struct:
+def recipe_struct(types: list[str]) -> struct.Struct:
+    """The big-endian layout of a recipe's values (vectors flattened)."""
     return struct.Struct(">" + "".join(FORMATS[t] for t in types))
 
 
@@ -131,12 +132,12 @@ def pack_values(types: list[str], values: list) -> bytes:
             flat.extend(v)
         else:
             flat.append(v)
-    return _struct(types).pack(*flat)
+    return recipe_struct(types).pack(*flat)
 
 
 def unpack_values(types: list[str], payload: bytes) -> list:
     """The inverse of :func:`pack_values` (vectors as lists)."""
-    flat = list(_struct(types).unpack(payload))
+    flat = list(recipe_struct(types).unpack(payload))
     out = []
     for t in types:
         n = {"VECTOR3D": 3, "VECTOR6D": 6, "VECTOR6INT32": 6, "VECTOR6UINT32": 6}.get(t, 0)
@@ -156,4 +157,4 @@ def text_message(text: str, source: str = "URControl", level: int = 1) -> bytes:
 
 __all__ = ["REQUEST_PROTOCOL_VERSION", "GET_URCONTROL_VERSION", "TEXT_MESSAGE", "DATA_PACKAGE", "SETUP_OUTPUTS",
            "SETUP_INPUTS", "START", "PAUSE", "HEADER", "FORMATS", "OUTPUTS", "INPUTS", "register_type",
-           "variable_type", "pack_package", "pack_values", "unpack_values", "text_message"]
+           "variable_type", "recipe_struct", "pack_package", "pack_values", "unpack_values", "text_message"]

@@ -17,11 +17,50 @@ from scopepilot.emulators.ur import rtde_codec as rc
 from scopepilot.emulators.ur.links import Client
 
 
+def _width(t: str) -> int:
+    return int(t[6]) if t.startswith("VECTOR") else 1
+
+
+class _OutputRecipe:
+    """A client's output recipe, resolved once at set-up into what each field reads.
+
+    At 500 Hz for each of ur-rtde's two clients, looking up every name (dozens of
+    registers) each period cost the emulator a fifth of a core, which a shared test host
+    takes from perception; resolved, a package is one pass over the fields.
+    """
+
+    def __init__(self, names: list[str], types: list[str], registers, sampled: set[str]) -> None:
+        self.names, self.types = names, types
+        self._struct = rc.recipe_struct(types)
+        self._fields = []  # (source, key, vector?): 0 a sampled output, 1 a register (list, index), 2 constants
+        for name, t in zip(names, types):
+            register = rc.register_type(name)
+            if name in sampled:
+                self._fields.append((0, name, t.startswith("VECTOR")))
+            elif register is not None and register != "BOOL":
+                kind, index = name.rsplit("_register_", 1)
+                self._fields.append((1, (getattr(registers, kind), int(index)), False))
+            else:  # a bit register, or an output the emulator does not model: zeros
+                self._fields.append((2, [False] if register == "BOOL" else [0] * _width(t), True))
+
+    def pack(self, sample: dict) -> bytes:
+        flat = []
+        for source, key, vector in self._fields:
+            if source == 0:
+                value = sample[key]
+                flat.extend(value) if vector else flat.append(value)
+            elif source == 1:
+                flat.append(key[0][key[1]])
+            else:
+                flat.extend(key)
+        return self._struct.pack(*flat)
+
+
 class _Session:
     def __init__(self, client: Client) -> None:
         self.client = client
         self.protocol = 1
-        self.outputs: tuple[list[str], list[str]] | None = None
+        self.outputs: _OutputRecipe | None = None
         self.every = 1  # send outputs every n controller periods
         self.inputs: dict[int, tuple[list[str], list[str]]] = {}
         self.started = False
@@ -44,21 +83,11 @@ class RTDEServer:
         if not sessions:
             return
         sample = self.c.sample()
-        regs = self.c.registers
         for s in sessions:
             if step % s.every:
                 continue
-            names, types = s.outputs
-            values = []
-            for name, t in zip(names, types):
-                if name in sample:
-                    values.append(sample[name])
-                elif "_register_" in name:
-                    values.append(regs.get(name) if rc.register_type(name) != "BOOL" else False)
-                else:
-                    values.append([0] * int(t[6]) if t.startswith("VECTOR") else 0)
             try:
-                payload = bytes([1]) + rc.pack_values(types, values)
+                payload = bytes([1]) + s.outputs.pack(sample)
             except struct.error:
                 continue
             s.client.send(rc.pack_package(rc.DATA_PACKAGE, payload))
@@ -106,7 +135,7 @@ class RTDEServer:
                 s.outputs = None
                 send(rc.pack_package(kind, bytes([0]) + ",".join(types).encode()))
                 return
-            s.outputs = (names, types)
+            s.outputs = _OutputRecipe(names, types, self.c.registers, set(self.c.sample()))
             s.every = max(1, round(self.c.rate_hz / frequency)) if frequency > 0 else 1
             send(rc.pack_package(kind, bytes([1]) + ",".join(types).encode()))
         elif kind == rc.SETUP_INPUTS:
