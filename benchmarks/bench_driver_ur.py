@@ -14,7 +14,11 @@ they block), the driver (:class:`~scopepilot.robot.ur_rtde_backend.URBackend`) i
    setups/ur3e-emulator.yaml (the digital twin of IV-D with the shipped detector) against the
    emulator, and the same setup on the simulated backend, interleaved: period error p99,
    skipped periods, inside R, mean pixel error (the emulator's over the simulated one's),
-   the largest measured RCM error.
+   the largest measured RCM error. The simulated backend runs twice: alone, and beside the
+   same emulator and ur-rtde client load in another process (an arm held still at 500 Hz).
+   On a real setup the controller is another machine; here its emulator and ur-rtde's
+   polling receive threads take a third of a core of the two that perception shares, so
+   the load-matched run is the one that isolates what the arm's latency and ramp cost.
 
 Usage: ``PYTHONPATH=src python benchmarks/bench_driver_ur.py [--seconds S] [--skip-twin] [--twin-runs N]``
 """
@@ -22,6 +26,8 @@ Usage: ``PYTHONPATH=src python benchmarks/bench_driver_ur.py [--seconds S] [--sk
 from __future__ import annotations
 
 import argparse
+import contextlib
+import subprocess
 import sys
 import tempfile
 import time
@@ -103,45 +109,82 @@ def _simulated_setup(kit, path: Path) -> None:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
 
 
+_LOAD = """
+import sys, time, warnings
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import ur_emulator_kit as kit
+from scopepilot.robot.ur_options import URDriverOptions
+from scopepilot.robot.ur_rtde_backend import URBackend
+from scopepilot.robot.registry import get_robot
+warnings.simplefilter("ignore")
+arm = URBackend(sys.argv[2], get_robot("ur3e"), URDriverOptions())
+arm.arm_watchdog(0.05)
+print("ready", flush=True)
+kit.stream(arm, np.zeros(6), float(sys.argv[3]))
+arm.stop()
+arm.close()
+"""
+
+
+@contextlib.contextmanager
+def _emulator_load(emu, seconds: float):
+    """The driver's host load without its arm: a ur-rtde client holding the emulated arm still, in another process."""
+    proc = subprocess.Popen([sys.executable, "-c", _LOAD, str(REPO / "tests" / "robot"), emu.host, str(seconds)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        if proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the load client did not connect to the emulator")
+        yield
+    finally:
+        proc.wait(timeout=seconds + 10.0)
+
+
 def _twin(kit, seconds: float, runs: int) -> None:
     from scopepilot.runtime.live import LiveRun
     from scopepilot.runtime.setup import load_setup
 
-    figures = {"emulator": [], "simulated": []}
-    for _ in range(runs):  # interleaved, so that both see the same load
-        for backend in ("emulator", "simulated"):
+    variants = ("emulator", "simulated", "simulated beside the load")
+    figures = {v: [] for v in variants}
+    for _ in range(runs):  # interleaved, so that all see the same host
+        for variant in variants:
             with kit.emulator(realtime_priority=30) as emu, tempfile.TemporaryDirectory() as tmp:
                 path = kit.setup_file(Path(tmp), emu.host, control={"realtime_priority": 20})
-                if backend == "simulated":
+                if variant != "emulator":
                     _simulated_setup(kit, path)
                 live = LiveRun(load_setup(path), keys=kit.HeldPedal())
-                with warnings.catch_warnings():
+                load = _emulator_load(emu, seconds + 3.0) if variant.endswith("load") else contextlib.nullcontext()
+                with load, warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
                     s = live.run(seconds)
-            figures[backend].append(s)
+            figures[variant].append(s)
             faults = [f"{e.time - s.t_start:.2f} s {e.cause.value}" for e in s.events if e.target.value == "FAULT"]
-            print(f"  {backend:9s}: inside R {s.inside_R_fraction:.3f}, mean pixel error {s.pixel_error_mean_px:.1f} px, "
+            print(f"  {variant:26s}: inside R {s.inside_R_fraction:.3f}, mean pixel error {s.pixel_error_mean_px:.1f} px, "
                   f"largest RCM error {s.rcm_error_max_mm:.3f} mm, period error p99 {s.period_error_p99_ms:.2f} ms, "
-                  f"{s.skipped_periods} skipped, camera {s.camera_rate_hz:.1f} Hz, final {s.final_state}"
+                  f"{s.skipped_periods} skipped, camera {s.camera_rate_hz:.1f} Hz, capture to command p50 "
+                  f"{s.capture_to_command_p50_ms:.0f} ms, final {s.final_state}"
                   + (f" (FAULT {'; '.join(faults)})" if faults else ""))
-    emu, sim = figures["emulator"], figures["simulated"]
+    emu, sim, matched = (figures[v] for v in variants)
 
     def mean(runs, key):
         return float(np.mean([getattr(r, key) for r in runs]))
 
+    px = {v: mean(figures[v], "pixel_error_mean_px") for v in variants}
     print(f"control period with perception (LiveRun, digital twin of IV-D, shipped detector, {seconds:g} s at 500 Hz, "
-          f"{runs} runs each, interleaved): emulator inside R {mean(emu, 'inside_R_fraction'):.3f} vs simulated "
-          f"{mean(sim, 'inside_R_fraction'):.3f}; mean pixel error {mean(emu, 'pixel_error_mean_px'):.1f} vs "
-          f"{mean(sim, 'pixel_error_mean_px'):.1f} px (ratio {mean(emu, 'pixel_error_mean_px') / mean(sim, 'pixel_error_mean_px'):.2f}); "
-          f"largest RCM error {max(r.rcm_error_max_mm for r in emu):.3f} mm; emulator period error p99 "
-          f"{mean(emu, 'period_error_p99_ms'):.2f} ms; FAULT in {sum(r.final_state == 'FAULT' for r in emu)} of {runs}")
+          f"{runs} runs each, interleaved): inside R emulator {mean(emu, 'inside_R_fraction'):.3f}, simulated "
+          f"{mean(sim, 'inside_R_fraction'):.3f}, simulated beside the load {mean(matched, 'inside_R_fraction'):.3f}; "
+          f"mean pixel error {px['emulator']:.1f} px against {px['simulated beside the load']:.1f} px beside the load "
+          f"(ratio {px['emulator'] / px['simulated beside the load']:.2f}) and {px['simulated']:.1f} px alone "
+          f"(ratio {px['emulator'] / px['simulated']:.2f}); largest RCM error {max(r.rcm_error_max_mm for r in emu):.3f} mm; "
+          f"emulator period error p99 {mean(emu, 'period_error_p99_ms'):.2f} ms; "
+          f"FAULT in {sum(r.final_state == 'FAULT' for r in emu)} of {runs}")
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--skip-twin", action="store_true")
-    p.add_argument("--twin-runs", type=int, default=3, help="runs of each backend (emulator, simulated)")
+    p.add_argument("--twin-runs", type=int, default=3, help="runs of each variant (emulator, simulated, simulated beside the load)")
     a = p.parse_args(argv if argv is not None else [])
     try:
         import rtde_control  # noqa: F401

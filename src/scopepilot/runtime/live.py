@@ -103,9 +103,9 @@ class LiveStats:
         obs = p.observation
         if p.mode is MotionMode.TRACK:
             self.tracking += 1
-            if obs is not self._last_obs and obs.count:  # the first command from this frame
+            if _frame_key(obs) != self._last_obs and obs.count:  # the first command from this frame
                 self.capture_to_command_s.append(p.t + p.compute_s - obs.capture_time)
-        self._last_obs = obs
+        self._last_obs = _frame_key(obs)
         if p.measured is not None:
             self.rcm_error_max = max(self.rcm_error_max, p.measured.lens.rcm_error)
         if p.state is State.FAULT:
@@ -117,6 +117,11 @@ class LiveStats:
         self.events.append(e)
         if e.target is State.DISABLED and e.source is State.FAULT:
             self._fault = False
+
+
+def _frame_key(obs) -> tuple:
+    """What tells frames apart (a source may rebuild a frame's observation every period)."""
+    return (obs.frame, obs.capture_time)
 
 
 class TwinScore:
@@ -336,7 +341,8 @@ class LiveRun:
             twin = s.camera.is_twin
             source = ProcessSource(self.process, self.camera, s.controller.tracking.weighting,
                                    images=self.frame_rate_hz is not None or self.console is not None,
-                                   pose_sink=self.process.set_pose if twin else None)
+                                   pose_sink=self.process.set_pose if twin else None,
+                                   ego_motion_depth=s.camera.ego_motion_depth)
             loggers = [self.stats]
             if twin:
                 score = TwinScore(self.stats, self.loaded.scenario, self.camera, s.controller.tracking.profile.R_px)

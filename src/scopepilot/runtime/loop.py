@@ -464,9 +464,10 @@ class ControlLoop:
         if self.logger is None:
             return
         obs = period.observation
-        if self._frame_logger is not None and obs is not self._last_frame and obs.image is not None:
+        frame = (obs.frame, obs.capture_time)  # a source may rebuild a frame's observation every period
+        if self._frame_logger is not None and frame != self._last_frame and obs.image is not None:
             self._frame_logger(obs.capture_time, obs.image)
-        self._last_frame = obs
+        self._last_frame = frame
         self.logger.period(period)
         for event in period.decision.events:
             self.logger.event(event)

@@ -197,6 +197,9 @@ class CameraSetup(ConfigModel):
     perception: Literal["detector", "mask"] = "detector"
     model: str | None = Field(None, description="the detector: a model name or an ONNX file")
     tracks: dict[str, Any] = Field(default_factory=dict, description="tip tracks (hold_s, gate_px, …)")
+    ego_motion_depth: Meters | None = Field(0.08, ge=0.005, le=1.0, description=(
+        "move each result's tips to where the lens' own motion since the capture puts them, taking them at "
+        "this depth along their rays (m; a scope's working distance); none: act on the pixels as perceived"))
     realtime_priority: int | None = Field(None, ge=1, le=98, description=(
         "SCHED_FIFO priority of the perception process, below control.realtime_priority (Linux, needs root "
         "or CAP_SYS_NICE); none: the normal scheduler, niced below the control loop"))

@@ -33,8 +33,10 @@ weight of the detection's class (``track`` and ``run`` on a camera).
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable, Protocol, Sequence
@@ -58,7 +60,8 @@ insertion safety and the roll act (the laws' own no-tip branch)."""
 # ------------------------------------------------------------------ the observation
 @dataclass(frozen=True, eq=False)
 class Observation:
-    """The instrument tips of one frame, as every consumer needs them; built once per frame.
+    """The instrument tips of one frame, as every consumer needs them; built once per frame (or once per
+    period by a source that moves the tips with the lens, keeping the frame's index and capture time).
 
     The pixel-derived quantities (bearings, pixel distances, the fused point) are computed
     on first use and then kept: at 500 Hz on geometric truth most periods need none of them.
@@ -597,6 +600,16 @@ class ProcessSource:
     loop never waits for perception); an observation is built once per new result. The
     process reporting a failure, or dying, gives an observation with ``error`` set.
 
+    **[R]** The result is a capture-to-result latency old (50–150 ms on a 2-core host), and
+    the lens kept moving meanwhile. With ``ego_motion_depth`` the tips are moved every
+    period to where the lens' own motion since the capture puts them
+    (:func:`compensate_ego_motion`, the lens pose at capture looked up in the measured poses
+    of the last periods), as the simulator's vision loop does: acting on the old pixels, the
+    law over-corrects, and an arm that follows its commands at once (the simulated one) swung
+    past the instruments and lost them (inside R 0.57–0.92 in a third of the IV-D twin runs
+    beside the UR emulator's load). Such an observation is a new object each period with the
+    frame's index and capture time (consumers tell frames apart by those).
+
     Parameters
     ----------
     process : PerceptionProcess
@@ -610,21 +623,35 @@ class ProcessSource:
     pose_sink : callable, optional
         ``pose_sink(t, base_T_cam)`` each period with the measured lens (the digital twin
         renders from it).
+    ego_motion_depth : float or None
+        The depth (m) along each tip's ray at which the compensation places it; ``None``:
+        the tips as perceived.
     """
 
+    #: how far back the measured lens poses are kept (s): a result older than this is not moved
+    POSE_HISTORY_S = 1.0
+
     def __init__(self, process, camera: PinholeCamera, weighting: str = "equal", images: bool = False,
-                 pose_sink: Callable[[float, np.ndarray], None] | None = None) -> None:
+                 pose_sink: Callable[[float, np.ndarray], None] | None = None,
+                 ego_motion_depth: float | None = None) -> None:
         self.process = process
         self.camera = camera
         self.weighting = weighting
         self.images = images
         self.pose_sink = pose_sink
+        self.ego_motion_depth = ego_motion_depth
+        self._poses: deque[tuple[float, np.ndarray]] = deque()  # (loop time, base_T_cam), oldest first
         self._current = Observation.nothing()
         self.results = 0
 
     def observe(self, now: float, measured) -> Observation:
-        if self.pose_sink is not None and measured is not None:
-            self.pose_sink(now, measured.lens.base_T_cam)
+        if measured is not None:
+            if self.pose_sink is not None:
+                self.pose_sink(now, measured.lens.base_T_cam)
+            if self.ego_motion_depth is not None:
+                self._poses.append((now, measured.lens.base_T_cam))
+                while self._poses[0][0] < now - self.POSE_HISTORY_S:
+                    self._poses.popleft()
         msg = self.process.latest()
         if msg is not None:
             self.results += 1
@@ -638,7 +665,24 @@ class ProcessSource:
         elif not self.process.alive() and self._current.error is None:
             self._current = Observation.nothing(capture_time=self._current.capture_time,
                                                 error="perception process died", frame=self._current.frame)
-        return self._current
+        return self._moved(self._current, measured)
+
+    def _pose_at(self, t: float) -> np.ndarray | None:
+        """The measured lens pose of the last period at or before ``t``; ``None`` outside the history."""
+        if not self._poses or t < self._poses[0][0]:
+            return None
+        i = bisect.bisect_right(self._poses, t, key=lambda e: e[0])
+        return self._poses[i - 1][1]
+
+    def _moved(self, cur: Observation, measured) -> Observation:
+        if self.ego_motion_depth is None or measured is None or not cur.count:
+            return cur
+        then = self._pose_at(cur.capture_time)
+        if then is None:
+            return cur
+        uv = compensate_ego_motion(cur.uv, self.camera, then, measured.lens.base_T_cam, self.ego_motion_depth)
+        return Observation.build(self.camera, cur.capture_time, uv, self.weighting, confidence=cur.confidence,
+                                 priority=cur.priority, detected=cur.detected, frame=cur.frame, image=cur.image)
 
 
 __all__ = ["CAVITY_TOLERANCE_M", "NO_TIPS", "Observation", "ObservationSource", "InstrumentTips", "TrueTips", "instrument_priority",
