@@ -106,3 +106,26 @@ def test_the_capture_to_command_latency_counts_each_frame_once():
                                      state=State.TRACKING, qd=None))
     assert len(stats.capture_to_command_s) == 2
     np.testing.assert_allclose(stats.capture_to_command_s, 0.0505)
+
+
+def test_the_setup_turns_the_compensation_on_for_a_camera_on_the_arm_and_refuses_a_bad_depth():
+    import sys
+    from pathlib import Path
+
+    import pytest
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_runtime_run import twin_dict
+
+    from scopepilot.runtime.setup import SetupError, setup_from_dict
+
+    d = twin_dict()
+    assert setup_from_dict(d).camera.ego_depth == 0.08  # the twin: the camera is on the arm
+    d["camera"]["source"], d["camera"]["scenario"] = "clip.mp4", None
+    assert setup_from_dict(d).camera.ego_depth is None  # a recording does not move with the arm
+    d["camera"]["ego_motion_depth"] = 0.05
+    assert setup_from_dict(d).camera.ego_depth == 0.05
+    for bad, says in ((3.0, "a depth in [0.005, 1] m"), ("far", "a depth in metres, auto or none")):
+        d["camera"]["ego_motion_depth"] = bad
+        with pytest.raises(SetupError, match=r"camera\.ego_motion_depth: " + says.replace("[", r"\[").replace(".", r"\.")):
+            setup_from_dict(d)

@@ -342,7 +342,7 @@ class LiveRun:
             source = ProcessSource(self.process, self.camera, s.controller.tracking.weighting,
                                    images=self.frame_rate_hz is not None or self.console is not None,
                                    pose_sink=self.process.set_pose if twin else None,
-                                   ego_motion_depth=s.camera.ego_motion_depth)
+                                   ego_motion_depth=s.camera.ego_depth)
             loggers = [self.stats]
             if twin:
                 score = TwinScore(self.stats, self.loaded.scenario, self.camera, s.controller.tracking.profile.R_px)

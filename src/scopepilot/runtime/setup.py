@@ -197,9 +197,11 @@ class CameraSetup(ConfigModel):
     perception: Literal["detector", "mask"] = "detector"
     model: str | None = Field(None, description="the detector: a model name or an ONNX file")
     tracks: dict[str, Any] = Field(default_factory=dict, description="tip tracks (hold_s, gate_px, …)")
-    ego_motion_depth: Meters | None = Field(0.08, ge=0.005, le=1.0, description=(
+    ego_motion_depth: Meters | Literal["auto"] | None = Field("auto", description=(
         "move each result's tips to where the lens' own motion since the capture puts them, taking them at "
-        "this depth along their rays (m; a scope's working distance); none: act on the pixels as perceived"))
+        "this depth along their rays (m, 0.005-1; a scope's working distance); auto: 0.08 m for a camera on "
+        "the arm (the twin, a device, a URL), none for a video file or an image folder, whose frames do not "
+        "move with the arm; none: act on the pixels as perceived"))
     realtime_priority: int | None = Field(None, ge=1, le=98, description=(
         "SCHED_FIFO priority of the perception process, below control.realtime_priority (Linux, needs root "
         "or CAP_SYS_NICE); none: the normal scheduler, niced below the control loop"))
@@ -211,6 +213,20 @@ class CameraSetup(ConfigModel):
             raise ValueError(f"a device index is ≥ 0, got {v}")
         if isinstance(v, str) and not v.strip():
             raise ValueError("empty; give digital-twin, a device index, a URL, a video file or an image folder")
+        return v
+
+    @field_validator("ego_motion_depth", mode="before")
+    @classmethod
+    def _ego_motion_word(cls, v):
+        if isinstance(v, str) and v.strip().lower() not in ("auto", "none"):
+            raise ValueError(f"a depth in metres, auto or none, got {v!r}")
+        return None if isinstance(v, str) and v.strip().lower() == "none" else v
+
+    @field_validator("ego_motion_depth")
+    @classmethod
+    def _ego_motion_depth(cls, v):
+        if isinstance(v, float) and not 0.005 <= v <= 1.0:
+            raise ValueError(f"a depth in [0.005, 1] m, auto or none, got {v}")
         return v
 
     @field_validator("tracks")
@@ -237,6 +253,13 @@ class CameraSetup(ConfigModel):
     @property
     def is_twin(self) -> bool:
         return self.source == "digital-twin"
+
+    @property
+    def ego_depth(self) -> float | None:
+        """The depth (m) of the ego-motion compensation, ``auto`` resolved by the source's kind."""
+        if self.ego_motion_depth != "auto":
+            return self.ego_motion_depth
+        return None if self.kind in ("video", "images") else 0.08
 
     @property
     def kind(self) -> str:
