@@ -606,8 +606,8 @@ class ProcessSource:
     (:func:`compensate_ego_motion`, the lens pose at capture looked up in the measured poses
     of the last periods), as the simulator's vision loop does: acting on the old pixels, the
     law over-corrects, and an arm that follows its commands at once (the simulated one) swung
-    past the instruments and lost them (inside R 0.57–0.92 in a third of the IV-D twin runs
-    beside the UR emulator's load). Such an observation is a new object each period with the
+    past the instruments and lost them (inside R 0.57–0.92 in 7 of 15 IV-D twin runs on a
+    loaded 2-core host; 1 of 13 with it). Such an observation is a new object each period with the
     frame's index and capture time (consumers tell frames apart by those).
 
     Parameters
