@@ -81,3 +81,22 @@ def test_perception_below_the_control_loop_is_accepted_and_the_twin_refuses_it()
         twin = _camera_setup(20, 10, source="digital-twin")
         twin["camera"]["scenario"] = "IV-D"
         setup_from_dict(twin)
+
+
+def test_the_set_up_heap_is_frozen_for_the_run_and_returned_after_it():
+    """A full collection during the run must not walk the modules and set-up (a 50–90 ms pause
+    with MuJoCo and the console loaded: longer than the 50 ms control watchdog)."""
+    import gc
+
+    from scopepilot.runtime.realtime import frozen_heap
+
+    garbage = [[i] for i in range(1000)]
+    before = gc.get_freeze_count()
+    with frozen_heap() as n:
+        assert n >= 1000  # what existed, garbage-to-be included
+        made = [[i] for i in range(10)]
+        del garbage[:]  # freed by reference counting, as anywhere
+        gc.collect()
+        assert n - 1010 <= gc.get_freeze_count() <= n  # a collection in the block does not take them back
+    assert gc.get_freeze_count() == before == 0
+    assert made

@@ -18,6 +18,7 @@ perception process, then closes the log: :meth:`LiveRun.run`'s ``finally``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from scopepilot.robot.simulated import SimulatedRobot
 from scopepilot.runtime.loop import AutoOperator, ControlLoop, Controller, PacedRun, Period, run_paced
 from scopepilot.runtime.operator_input import OperatorInput
 from scopepilot.runtime.perception_process import PerceptionProcess, PerceptionSpec
-from scopepilot.runtime.realtime import realtime_thread
+from scopepilot.runtime.realtime import frozen_heap, realtime_thread
 from scopepilot.runtime.setup import LoadedSetup, check_start, initial_joints
 from scopepilot.runtime.sources import InstrumentTips, ProcessSource
 from scopepilot.runtime.states import MotionMode, State
@@ -334,6 +335,7 @@ class LiveRun:
         arm = SafeArm(backend, s.trocar.geometry(), s.limits, tissue=s.tissue, cavity=s.cavity, clock=self.clock)
         log = None
         status, error, paced = "ok", None, None
+        heap = contextlib.ExitStack()
         try:
             if self.console_port is not None:
                 self._start_console()
@@ -359,6 +361,7 @@ class LiveRun:
                                     psi_ref=s.psi_ref, operator=self._operator(), logger=Loggers(*loggers),
                                     jog_speed=s.control.jog_speed, watchdog_s=s.control.watchdog_s)
             _warm_up(arm, self.loop)
+            heap.enter_context(frozen_heap())  # no full collection walks the set-up's objects mid-run
             if on_start is not None:
                 on_start()
             t_zero = self.clock()  # the twin's scenario starts with the loop
@@ -376,6 +379,7 @@ class LiveRun:
             status, error = "failed", f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            heap.close()
             if self.loop is not None:
                 self.loop.stop()  # the arm first
             else:

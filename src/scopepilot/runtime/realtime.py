@@ -12,6 +12,7 @@ normal scheduler and says so.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 from typing import Iterator
 
@@ -48,6 +49,35 @@ def realtime_thread(priority: int | None) -> Iterator[str]:
         os.sched_setscheduler(0, before[0], before[1])
 
 
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[int]:
+    """Keep the objects that exist now out of the garbage collector's full passes inside the block.
+
+    CPython's oldest-generation collection walks every tracked object: with MuJoCo, OpenCV and
+    the web console loaded that is 50–90 ms (measured on this host), one pause longer than the
+    control watchdog's 50 ms, which ended a console-driven twin run in FAULT
+    ``watchdog_missed``. Everything set up before the loop is moved to the permanent
+    generation (``gc.freeze``), so a collection during the run walks only what the run made.
+    Yields the number of objects frozen; they are returned to the collector afterwards.
+    Freezing is a list splice, not a collection: no pause where it is entered (garbage
+    already there waits for the end of the block).
+
+    Examples
+    --------
+    >>> import gc
+    >>> with frozen_heap() as n:
+    ...     gc.get_freeze_count() >= n > 0
+    True
+    >>> gc.get_freeze_count()
+    0
+    """
+    gc.freeze()
+    try:
+        yield gc.get_freeze_count()
+    finally:
+        gc.unfreeze()
+
+
 def try_realtime_process(priority: int) -> bool:
     """Put the calling thread (and the threads it starts afterwards) under ``SCHED_FIFO`` for good.
 
@@ -62,4 +92,4 @@ def try_realtime_process(priority: int) -> bool:
     return True
 
 
-__all__ = ["realtime_thread", "try_realtime_process"]
+__all__ = ["frozen_heap", "realtime_thread", "try_realtime_process"]
