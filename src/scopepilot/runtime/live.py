@@ -295,7 +295,8 @@ class LiveRun:
         return PerceptionSpec(kind=cam.kind, source=self.loaded.source, camera=self.camera, fps=cam.fps,
                               perception=cam.perception, model=cam.model, tracks=dict(cam.tracks),
                               scenario=self.loaded.scenario, t_zero=t_zero, threads=self.threads,
-                              realtime_priority=cam.realtime_priority)
+                              realtime_priority=cam.realtime_priority,
+                              start_at_time_zero=cam.kind in ("video", "images"))
 
     def _operator(self):
         s = self.setup
@@ -365,8 +366,8 @@ class LiveRun:
             if on_start is not None:
                 on_start()
             t_zero = self.clock()  # the twin's scenario starts with the loop
+            self.process.set_time_zero(t_zero)  # the twin's instruments start, a clip starts playing
             if twin:
-                self.process.set_time_zero(t_zero)
                 score.t_zero = t_zero
             paced = PacedRun()  # filled as the loop runs: an interrupted run keeps its figures
             with realtime_thread(s.control.realtime_priority) as self.scheduler:

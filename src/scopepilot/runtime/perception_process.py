@@ -91,6 +91,9 @@ class PerceptionSpec:
     threads: int = 1
     match_px: float = 75.0
     loop_video: bool = False
+    #: a video file or image folder holds its first frame until the loop's time zero
+    #: (:meth:`PerceptionProcess.set_time_zero`), so no frame plays out before the loop runs
+    start_at_time_zero: bool = False
     nice: int = 5
     realtime_priority: int | None = None
 
@@ -164,7 +167,7 @@ class PerceptionProcess:
         self._stamps[:] = -1
         ctx = mp.get_context("spawn")
         self._pose = ctx.Array("d", 19)  # [sequence, t, scenario time zero, base_T_cam (16, row major)]
-        self._pose[2] = spec.t_zero
+        self._pose[2] = math.nan if spec.start_at_time_zero else spec.t_zero
         self._conn, child = ctx.Pipe(duplex=True)
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=_worker, args=(spec, child, self._pose, self._shm.name, self._stop),
@@ -257,7 +260,8 @@ class PerceptionProcess:
             self._pose[3:19] = np.asarray(base_T_cam, float).reshape(16).tolist()
 
     def set_time_zero(self, t_zero: float) -> None:
-        """The loop's clock reading at the twin's scenario time 0 (s): its instruments start then."""
+        """The loop's clock reading at its time 0 (s): the twin's instruments start then, and a clip
+        made with ``start_at_time_zero`` starts playing."""
         with self._pose.get_lock():
             self._pose[2] = t_zero
 
@@ -315,8 +319,9 @@ class _Faults:
         self.detector = 0
 
 
-def _capture_stream(spec: PerceptionSpec, newest: _Newest, stop, faults: _Faults) -> None:
-    """OpenCV device, URL, video file or image folder; a file or folder plays at its frame rate."""
+def _capture_stream(spec: PerceptionSpec, newest: _Newest, stop, faults: _Faults, pose) -> None:
+    """OpenCV device, URL, video file or image folder; a file or folder plays at its frame rate,
+    from the loop's time zero with ``spec.start_at_time_zero``."""
     import cv2
 
     from scopepilot.vision.sources import folder_images
@@ -333,6 +338,8 @@ def _capture_stream(spec: PerceptionSpec, newest: _Newest, stop, faults: _Faults
         reported = cap.get(cv2.CAP_PROP_FPS)
         fps = reported if (reported and math.isfinite(reported) and reported > 0 and spec.kind == "video") else fps
     fps = fps or 30.0
+    while paced and spec.start_at_time_zero and math.isnan(pose[2]) and not stop.is_set():
+        time.sleep(0.002)  # the loop has not started: the clip waits for it
     t0 = time.monotonic()
     k = 0
     try:
@@ -489,7 +496,7 @@ def _worker(spec: PerceptionSpec, conn, pose, shm_name: str, stop) -> None:
             capture = threading.Thread(target=_capture_twin, args=(spec, newest, stop, faults, pose, ready),
                                        daemon=True)
         else:
-            capture = threading.Thread(target=_capture_stream, args=(spec, newest, stop, faults), daemon=True)
+            capture = threading.Thread(target=_capture_stream, args=(spec, newest, stop, faults, pose), daemon=True)
             ready.set()
         capture.start()
         ready.wait(60.0)

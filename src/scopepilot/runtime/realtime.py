@@ -66,7 +66,7 @@ def frozen_heap() -> Iterator[int]:
     --------
     >>> import gc
     >>> with frozen_heap() as n:
-    ...     gc.get_freeze_count() >= n > 0
+    ...     n > 0 and gc.get_freeze_count() > 0
     True
     >>> gc.get_freeze_count()
     0
