@@ -196,12 +196,19 @@ class URBackend(RobotBackend):
         return self._state
 
     def _refusal(self, what: str) -> BackendError:
-        state = self.read_state()
-        if not state.connected:
-            return ConnectionLost(f"{what}: the link to the UR controller is down ({self.cause})")
-        if not state.can_move or self.cause:
-            return MotionRefused(f"{what}: {self.cause}")
-        return MotionRefused(f"{what}: ur-rtde returned False (the control script did not take the command)")
+        # The control interface has its own RTDE session: it may see a protective stop or a stopped
+        # script a cycle or two before the receive interface does. Wait up to three controller
+        # cycles for the reason to show, so that the FAULT names it rather than "returned False".
+        deadline = time.monotonic() + 3.0 / self.rate_hz
+        while True:
+            state = self.read_state()
+            if not state.connected:
+                return ConnectionLost(f"{what}: the link to the UR controller is down ({self.cause})")
+            if not state.can_move or self.cause:
+                return MotionRefused(f"{what}: {self.cause}")
+            if time.monotonic() >= deadline:
+                return MotionRefused(f"{what}: ur-rtde returned False (the control script did not take the command)")
+            time.sleep(0.0005)
 
     # -------------------------------------------------------------- commands
     def send_joint_velocity(self, qd: np.ndarray, dt: float) -> None:
