@@ -92,7 +92,7 @@ class LiveStats:
     events: list = field(default_factory=list)
     nonzero_after_fault: int = 0
     rcm_error_max: float = 0.0  # the largest measured RCM error (m)
-    _last_obs: object = None
+    _last_obs: tuple | None = None  # the frame_key of the last period's observation
     _fault: bool = False
 
     def period(self, p: Period) -> None:
@@ -104,9 +104,9 @@ class LiveStats:
         obs = p.observation
         if p.mode is MotionMode.TRACK:
             self.tracking += 1
-            if _frame_key(obs) != self._last_obs and obs.count:  # the first command from this frame
+            if obs.frame_key != self._last_obs and obs.count:  # the first command from this frame
                 self.capture_to_command_s.append(p.t + p.compute_s - obs.capture_time)
-        self._last_obs = _frame_key(obs)
+        self._last_obs = obs.frame_key
         if p.measured is not None:
             self.rcm_error_max = max(self.rcm_error_max, p.measured.lens.rcm_error)
         if p.state is State.FAULT:
@@ -118,11 +118,6 @@ class LiveStats:
         self.events.append(e)
         if e.target is State.DISABLED and e.source is State.FAULT:
             self._fault = False
-
-
-def _frame_key(obs) -> tuple:
-    """What tells frames apart (a source may rebuild a frame's observation every period)."""
-    return (obs.frame, obs.capture_time)
 
 
 class TwinScore:

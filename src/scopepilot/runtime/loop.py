@@ -464,10 +464,9 @@ class ControlLoop:
         if self.logger is None:
             return
         obs = period.observation
-        frame = (obs.frame, obs.capture_time)  # a source may rebuild a frame's observation every period
-        if self._frame_logger is not None and frame != self._last_frame and obs.image is not None:
+        if self._frame_logger is not None and obs.frame_key != self._last_frame and obs.image is not None:
             self._frame_logger(obs.capture_time, obs.image)
-        self._last_frame = frame
+        self._last_frame = obs.frame_key
         self.logger.period(period)
         for event in period.decision.events:
             self.logger.event(event)

@@ -108,6 +108,12 @@ class Observation:
         return self.tips.uv
 
     @property
+    def frame_key(self) -> tuple[int, float]:
+        """What tells frames apart: index and capture time (a source may rebuild a frame's
+        observation every period, so the object itself does not)."""
+        return (self.frame, self.capture_time)
+
+    @property
     def count(self) -> int:
         """Tips the controller sees (found and held)."""
         return len(self.tips.uv)

@@ -49,10 +49,6 @@ class Registers:
         self.output_int = [0] * 48
         self.output_double = [0.0] * 48
 
-    def get(self, name: str):
-        kind, index = name.rsplit("_register_", 1)
-        return getattr(self, kind)[int(index)]
-
     def set(self, name: str, value) -> None:
         kind, index = name.rsplit("_register_", 1)
         getattr(self, kind)[int(index)] = value

@@ -114,6 +114,11 @@ def variable_type(name: str, *, inputs: bool = False) -> str:
     return table.get(name, "NOT_FOUND")
 
 
+def value_count(t: str) -> int:
+    """How many numbers a value of RTDE type ``t`` packs (a vector's length, else 1)."""
+    return int(t[6]) if t.startswith("VECTOR") else 1
+
+
 def recipe_struct(types: list[str]) -> struct.Struct:
     """The big-endian layout of a recipe's values (vectors flattened)."""
     return struct.Struct(">" + "".join(FORMATS[t] for t in types))
@@ -140,8 +145,8 @@ def unpack_values(types: list[str], payload: bytes) -> list:
     flat = list(recipe_struct(types).unpack(payload))
     out = []
     for t in types:
-        n = {"VECTOR3D": 3, "VECTOR6D": 6, "VECTOR6INT32": 6, "VECTOR6UINT32": 6}.get(t, 0)
-        if n:
+        if t.startswith("VECTOR"):
+            n = value_count(t)
             out.append(flat[:n])
             del flat[:n]
         else:
@@ -157,4 +162,4 @@ def text_message(text: str, source: str = "URControl", level: int = 1) -> bytes:
 
 __all__ = ["REQUEST_PROTOCOL_VERSION", "GET_URCONTROL_VERSION", "TEXT_MESSAGE", "DATA_PACKAGE", "SETUP_OUTPUTS",
            "SETUP_INPUTS", "START", "PAUSE", "HEADER", "FORMATS", "OUTPUTS", "INPUTS", "register_type",
-           "variable_type", "recipe_struct", "pack_package", "pack_values", "unpack_values", "text_message"]
+           "variable_type", "value_count", "recipe_struct", "pack_package", "pack_values", "unpack_values", "text_message"]

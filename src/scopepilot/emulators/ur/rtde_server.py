@@ -17,10 +17,6 @@ from scopepilot.emulators.ur import rtde_codec as rc
 from scopepilot.emulators.ur.links import Client
 
 
-def _width(t: str) -> int:
-    return int(t[6]) if t.startswith("VECTOR") else 1
-
-
 class _OutputRecipe:
     """A client's output recipe, resolved once at set-up into what each field reads.
 
@@ -30,7 +26,6 @@ class _OutputRecipe:
     """
 
     def __init__(self, names: list[str], types: list[str], registers, sampled: set[str]) -> None:
-        self.names, self.types = names, types
         self._struct = rc.recipe_struct(types)
         self._fields = []  # (source, key, vector?): 0 a sampled output, 1 a register (list, index), 2 constants
         for name, t in zip(names, types):
@@ -41,7 +36,7 @@ class _OutputRecipe:
                 kind, index = name.rsplit("_register_", 1)
                 self._fields.append((1, (getattr(registers, kind), int(index)), False))
             else:  # a bit register, or an output the emulator does not model: zeros
-                self._fields.append((2, [False] if register == "BOOL" else [0] * _width(t), True))
+                self._fields.append((2, [False] if register == "BOOL" else [0] * rc.value_count(t), True))
 
     def pack(self, sample: dict) -> bytes:
         flat = []
