@@ -131,6 +131,26 @@ def test_a_kick_after_a_command_is_not_sent_so_the_command_is_not_overwritten(em
     assert 99 not in cmds
 
 
+def test_a_stop_the_controller_never_read_is_repeated_by_the_next_kick(emu, arm):
+    # the network bunches the stop with the next write: the controller reads only the last; had the
+    # kick been kickWatchdog(), the arm would keep 0.1 rad/s with its watchdog kept quiet
+    arm.arm_watchdog(0.2)
+    kit.stream(arm, np.array([0.1, 0, 0, 0, 0, 0]), 0.3)
+    assert emu.state()["qd"][0] == pytest.approx(0.1)
+    emu.fault("lose_commands", 1)
+    arm.stop()
+    time.sleep(0.05)
+    assert emu.state()["qd"][0] == pytest.approx(0.1)  # the stop was lost
+    for _ in range(3):  # the loop's periods (50 Hz) after a stop send nothing but the kick
+        arm.read_state()
+        arm.kick()
+        time.sleep(0.02)
+    assert kit.wait_for(lambda: not np.any(emu.state()["qd"]), 0.5)
+    s = emu.state()
+    assert not np.any(s["qd"]) and s["program_running"]  # stopped by the repeated stop, not by the watchdog
+    assert 99 not in s["commands"]
+
+
 def test_the_joint_guard_refuses_a_command_the_controllers_limits_refuse(emu):
     arm = kit.backend(emu, safety_check_s=0.1)
     arm.read_state()

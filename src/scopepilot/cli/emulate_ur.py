@@ -26,6 +26,7 @@ COMMANDS = {
     "stall": ("stall_timestamp", "the RTDE outputs freeze"),
     "resume": ("resume_timestamp", "the RTDE outputs move again"),
     "slow": ("slow_replies", "slow SECONDS: every reply leaves that much later"),
+    "lose": ("lose_commands", "lose N: the next N command packages are never read (bunched by the network)"),
     "stop-script": ("stop_script", "the program stops, as from the pendant"),
 }
 

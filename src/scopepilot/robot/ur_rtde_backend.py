@@ -24,7 +24,9 @@
   it already; ``kickWatchdog()`` is sent only in a period that sent nothing. (Sending both
   writes the register twice in one controller cycle and the controller keeps only the last
   value: the speedJ is lost. Against the emulator, 173 of 200 speedJ calls followed by a
-  kick were never executed.)
+  kick were never executed.) After a stop, the kick is the stop again: a stop the controller
+  never read (bunched with the next write by the network) would otherwise leave the arm at
+  its last speed while kicks kept the watchdog quiet.
 
 Recovery is operator-initiated (:meth:`recover`): wait ``unlock_wait_s`` (≥ 5 s) after a
 protective stop, unlock it through the dashboard, re-upload the control script, re-arm the
@@ -106,6 +108,7 @@ class URBackend(RobotBackend):
         self.model = calibrated_model(model, self.options.calibration)
         self.clock = clock
         self._sent = False  # a command went out since the last kick (it kicked the watchdog)
+        self._stopped = False  # the last command was a stop (or zero speed): a kick repeats it
         self._watchdog_s: float | None = None
         self._next_check = -math.inf
         self._servo_target: np.ndarray | None = None
@@ -235,6 +238,7 @@ class URBackend(RobotBackend):
             self._servo_target = None
             raise self._refusal("speedJ refused" if o.command == "speedj" else "servoJ refused")
         self._sent = True
+        self._stopped = not np.any(qd)
 
     def _fresh(self, now: float) -> bool:
         return now - self._ts_seen_at < 2.0 / self.rate_hz
@@ -252,13 +256,8 @@ class URBackend(RobotBackend):
         loop. A controller that holds the arm already (script stopped, safety stop) is fine.
         """
         self._servo_target = None
-        c, o = self._control, self.options
-        state = self._state if self._state is not None else self.read_state()
-        if o.command == "speedj":
-            ok = c.speedJ([0.0] * 6, o.stop_deceleration, 1.0 / self.rate_hz)
-        else:
-            ok = c.servoJ(state.q.tolist(), 0.0, 0.0, 1.0 / self.rate_hz, o.servo_lookahead_s, o.servo_gain)
-        self._sent = True
+        ok = self._send_stop()
+        self._sent = self._stopped = True
         if ok:
             return
         state = self.read_state()
@@ -267,6 +266,13 @@ class URBackend(RobotBackend):
         if state.can_move:
             raise BackendError("the stop was refused while the control script runs")
         # the program is stopped or the safety system holds the arm: the controller has stopped it
+
+    def _send_stop(self) -> bool:
+        c, o = self._control, self.options
+        if o.command == "speedj":
+            return c.speedJ([0.0] * 6, o.stop_deceleration, 1.0 / self.rate_hz)
+        state = self._state if self._state is not None else self.read_state()
+        return c.servoJ(state.q.tolist(), 0.0, 0.0, 1.0 / self.rate_hz, o.servo_lookahead_s, o.servo_gain)
 
     def arm_watchdog(self, timeout_s: float | None) -> None:
         """``setWatchdog(1 / timeout_s)``: the controller stops the script when no command or kick arrives in time."""
@@ -284,9 +290,20 @@ class URBackend(RobotBackend):
         self._sent = False
 
     def kick(self) -> None:
-        """Kick the watchdog: a command sent this period did already; else ``kickWatchdog()``."""
+        """Kick the watchdog: a command sent this period did already; after a stop, the stop again; else ``kickWatchdog()``.
+
+        ``kickWatchdog()`` keeps the control script running with the speed it holds. A stop
+        whose package the controller never read (two writes bunched by the network between
+        two of its cycles: only the last is read) would leave the arm at its last speed while
+        the kicks kept the watchdog quiet. Repeating the stop kicks as well (it writes the
+        command register) and makes the last word the controller hears a stop, every period.
+        """
         if self._sent:
             self._sent = False
+            return
+        if self._stopped:
+            if not self._send_stop():
+                raise self._refusal("the repeated stop (the watchdog kick after a stop) was refused")
             return
         if not self._control.kickWatchdog():
             raise self._refusal("kickWatchdog refused")

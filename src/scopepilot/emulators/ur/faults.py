@@ -15,6 +15,9 @@ fault                           what the emulated controller does
 :meth:`stall_timestamp`         the RTDE outputs freeze (same ``timestamp``, joints, flags) while the
                                 arm goes on moving; :meth:`resume_timestamp` ends it
 :meth:`slow_replies`            every RTDE package and dashboard reply leaves that much later
+:meth:`lose_commands`           the next ``n`` command packages (``input_int_register_0``) are
+                                never read: overwritten before a controller cycle, as when the
+                                network bunches two writes (the controller reads only the last)
 :meth:`stop_script`             the program stops, as from the pendant
 ==============================  ===================================================================
 
@@ -60,6 +63,12 @@ class URFaults:
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"slow_replies: seconds must be finite and ≥ 0, got {seconds}")
         self._e.link.reply_delay_s = float(seconds)
+
+    def lose_commands(self, n: int = 1) -> None:
+        """The next ``n`` command packages the client writes are lost (``n`` ≥ 0; 0 ends it)."""
+        if not (isinstance(n, (int, float)) and math.isfinite(n) and float(n).is_integer() and n >= 0):
+            raise ValueError(f"lose_commands: n must be a whole number ≥ 0, got {n!r}")
+        self._e.rtde.lose_commands = int(n)
 
     def stop_script(self) -> None:
         self._e.controller.stop_program("fault: stopped from the pendant")

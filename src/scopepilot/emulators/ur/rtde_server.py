@@ -61,6 +61,10 @@ class _Session:
         self.started = False
 
 
+#: the register ur-rtde's control script reads its command from
+COMMAND_REGISTER = "input_int_register_0"
+
+
 class RTDEServer:
     """Serve RTDE for ``controller`` (see the module docstring); :meth:`serve` runs one client."""
 
@@ -69,6 +73,8 @@ class RTDEServer:
         self._sessions: set[_Session] = set()
         self._lock = threading.Lock()
         self._input_owner: dict[str, _Session] = {}
+        #: command packages still to lose (fault ``lose_commands``): read by no controller cycle
+        self.lose_commands = 0
         controller.add_listener(self._on_step)
 
     # -------------------------------------------------------------- streaming
@@ -162,6 +168,9 @@ class RTDEServer:
                 values = rc.unpack_values(types, payload[1:])
             except struct.error:
                 send(rc.text_message(f"data package for recipe {recipe} has the wrong size", level=2))
+                return
+            if self.lose_commands > 0 and COMMAND_REGISTER in names:
+                self.lose_commands -= 1  # overwritten by the next package before a cycle read it
                 return
             self.c.write_inputs(names, values)
 
