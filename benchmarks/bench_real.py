@@ -7,7 +7,7 @@ frames at their own size and on the same frames resized to 640×480. The models 
 turn, twice, so that a change in the machine's load shows as a spread, not as a ratio.
 v08 is the held-out video: only its speed is measured here, nothing is tuned on it.
 
-Usage: ``PYTHONPATH=src python benchmarks/bench_real.py [--frames N] [--repeats R]``
+Usage: ``PYTHONPATH=src python benchmarks/bench_real.py [--frames N] [--repeats R] [--compare OLD.onnx]``
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ import numpy as np
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "m2cai16-tool-locations" / "JPEGImages"
 
 
-def _models() -> list[tuple[str, Path]]:
+def _models(compare: list[Path]) -> list[tuple[str, Path]]:
     import scopepilot.vision as vision
 
     out = []
     real = getattr(vision, "REAL_MODEL", None)
     if real is not None and Path(real).is_file():
         out.append(("real (default)", Path(real)))
+    out.extend(("compared", Path(p)) for p in compare)
     out.append(("rendered", vision.SHIPPED_MODEL))
     return out
 
@@ -82,7 +83,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--compare", type=Path, action="append", default=[],
+                    help="another ONNX detector to time beside the defaults (e.g. an earlier default; repeatable)")
     args = ap.parse_args(argv)
+    for p in args.compare:
+        if not p.is_file():
+            ap.error(f"--compare: no such file {p}")
     frames = _frames(args.frames)
     print(f"real frames: {len(frames)} of v08 at {frames[0].shape[1]}x{frames[0].shape[0]}, cpu cores "
           f"{os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (track fps include the process start-up)")
@@ -90,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
         own = _video(frames, Path(tmp) / "v08.mp4")
         vga = _video(frames, Path(tmp) / "v08_640x480.mp4", (640, 480))
         for rep in range(args.repeats):
-            for name, model in _models():
+            for name, model in _models(args.compare):
                 ms = _per_frame_ms(model, frames)
                 fps_own = _track_fps(model, own, len(frames))
                 fps_vga = _track_fps(model, vga, len(frames))

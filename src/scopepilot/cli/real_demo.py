@@ -44,8 +44,12 @@ HFOV_DEG = 70.0
 #: labelled classes that are no instrument: a tracker must not follow a retrieval bag
 NOT_INSTRUMENTS = frozenset({"specimenbag"})
 #: what a real-demo writes into --out (removed before a run; other files are kept)
-FILES = ("frames.mp4", "frames.csv", "tips.csv", "annotated.mp4", "annotated.webm", "metrics.json", "index.html")
+#: the stills tiled, with the ground-truth boxes drawn (the docs show it)
+MOSAIC = "mosaic.png"
+FILES = ("frames.mp4", "frames.csv", "tips.csv", "annotated.mp4", "annotated.webm", "metrics.json", "index.html",
+         MOSAIC)
 STILLS = "still*.png"
+GROUND_TRUTH_BGR = (0, 200, 0)
 #: OpenCV's codec per container, as render/annotate.py writes the vision loop's videos
 CODECS = {".mp4": "mp4v", ".webm": "VP80"}
 EXIT_INTERRUPTED = 130
@@ -97,7 +101,8 @@ class DemoRun:
         "seconds apart in the recording. With --labels (a YOLO label folder such as runs/m2cai/labels/val, "
         "or the VOC Annotations folder) the page gives detect-eval's pipeline figures, counted from "
         "tips.csv against the instrument boxes (SpecimenBag is no instrument). Writes index.html, "
-        "still.png and a few more annotated stills, frames.csv (the source file of each frame) and "
+        "still.png and a few more annotated stills, mosaic.png (the stills tiled, with the labelled boxes in "
+        "green when --labels is given), frames.csv (the source file of each frame) and "
         "metrics.json into --out. The frames are CC BY-NC-SA 4.0 (non-commercial research, share-alike): "
         "so is what is made from them, and the page says so. Example: scopepilot real-demo --frames "
         "../shared/data/m2cai16-tool-locations --video v07 --out runs/real-demo"
@@ -325,6 +330,7 @@ def _make(out: Path, run: DemoRun, pipeline, sv, tracks, boxes) -> None:
     run.stills = [(_still_name(k), i) for k, i in enumerate(picks)]
     run.webm = _derive_media(out / "annotated.mp4", out / "annotated.webm", _annotated_index(rows),
                              {i: out / name for name, i in run.stills}, run.fps)
+    _write_mosaic(out / MOSAIC, [(out / name, None if boxes is None else boxes[i]) for name, i in run.stills])
     atomic_write_text(out / "metrics.json", json.dumps(_metrics_json(run), indent=2, allow_nan=False) + "\n")
     atomic_write_text(out / "index.html", page_html(run))
 
@@ -460,6 +466,26 @@ def _still_name(k: int) -> str:
     return "still.png" if k == 0 else f"still_{k}.png"
 
 
+def _write_mosaic(path: Path, stills: Sequence[tuple[Path, np.ndarray | None]]) -> None:
+    """The stills side by side, each with its ground-truth instrument boxes in green over what the pipeline drew.
+
+    A reader then sees at a glance which tips fall inside a labelled working end and which do
+    not (a still missing from disk, a frame ``track`` could not read, is left out).
+    """
+    from scopepilot.render.dataset import mosaic
+
+    tiles = []
+    for still, boxes in stills:
+        image = cv2.imread(str(still))
+        if image is None:
+            continue
+        for x0, y0, x1, y1 in ([] if boxes is None else boxes):
+            cv2.rectangle(image, (int(round(x0)), int(round(y0))), (int(round(x1)), int(round(y1))), GROUND_TRUTH_BGR, 2)
+        tiles.append(image)
+    if tiles:
+        _write_png(path, mosaic(tiles, columns=min(4, len(tiles)), tile_width=480))
+
+
 def _annotated_index(rows: Sequence[CsvFrame]) -> dict[int, int]:
     """Frame index → its index in annotated.mp4, which skips the bad frames (run_track draws none for them)."""
     good = [i for i, r in enumerate(rows) if not r.status.startswith("bad_frame")]
@@ -593,7 +619,10 @@ def _stills_html(run: DemoRun) -> str:
         f"<figcaption><small>{_e(name)}: frame {i}, {_e(run.images[i].name)} "
         f"({_frame_number(run.images[i]) / RECORDING_FPS:.0f} s into the recording)</small></figcaption></figure>"
         for name, i in run.stills)
-    return f"<h2>Stills</h2>\n{cells}"
+    truth = (" The mosaic draws the labelled instrument boxes in green over them: a tip outside every "
+             "green box is a false tip, a green box without a tip a missed instrument."
+             if run.labels is not None else "")
+    return (f"<h2>Stills</h2>\n{cells}\n<p>All stills in one picture: <a href=\"{MOSAIC}\">{MOSAIC}</a>.{truth}</p>")
 
 
 def _licence_html() -> str:
