@@ -1,4 +1,4 @@
-"""Perception speed on real frames: the real-trained default against the render-trained model, in one run.
+"""Perception speed on real frames: the real-trained default against the earlier one and the render-trained model, in one run.
 
 Per model: detector + Algorithm B + fusion per frame (median and p95, ms) on the v08 frames
 of m2cai16 at their own size (706×396), and ``scopepilot track`` end to end (decode →
@@ -33,6 +33,9 @@ def _models(compare: list[Path]) -> list[tuple[str, Path]]:
     real = getattr(vision, "REAL_MODEL", None)
     if real is not None and Path(real).is_file():
         out.append(("real (default)", Path(real)))
+    earlier = getattr(vision, "EARLIER_REAL_MODEL", None)
+    if earlier is not None and Path(earlier).is_file():
+        out.append(("earlier real", Path(earlier)))
     out.extend(("compared", Path(p)) for p in compare)
     out.append(("rendered", vision.SHIPPED_MODEL))
     return out

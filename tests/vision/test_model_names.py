@@ -23,13 +23,13 @@ def _text(res) -> str:
 @pytest.fixture
 def no_real_model(monkeypatch, tmp_path):
     """As now: the real-trained file is not installed."""
-    monkeypatch.setattr(vision, "REAL_MODEL", tmp_path / "models" / "scopepilot-nano-real.onnx")
+    monkeypatch.setattr(vision, "REAL_MODEL", tmp_path / "models" / "scopepilot-lite0-real.onnx")
 
 
 @pytest.fixture
 def real_model(monkeypatch, tmp_path) -> Path:
     """The file dropped in (the synthetic weights stand in for it)."""
-    path = tmp_path / "models" / "scopepilot-nano-real.onnx"
+    path = tmp_path / "models" / "scopepilot-lite0-real.onnx"
     path.parent.mkdir()
     shutil.copy(vision.SYNTHETIC_MODEL, path)
     monkeypatch.setattr(vision, "REAL_MODEL", path)
@@ -56,7 +56,7 @@ def test_names_resolve_to_the_shipped_files_and_anything_else_is_a_path(real_mod
 def test_the_default_falls_back_to_the_rendered_model_while_the_real_one_is_missing(no_real_model):
     choice = resolve_model(None)
     assert choice.path == vision.SHIPPED_MODEL and choice.name == "rendered"
-    assert "scopepilot-nano-real.onnx is not installed" in choice.fallback and "\n" not in choice.fallback
+    assert "scopepilot-lite0-real.onnx is not installed" in choice.fallback and "\n" not in choice.fallback
     with pytest.raises(ModelNameError, match="'real' detector .* is not installed"):
         resolve_model("real")  # asked for by name: never silently another model
 
@@ -78,7 +78,7 @@ def test_track_defaults_to_the_real_model_once_installed(real_model, folder, tmp
 
 def test_stats_on_video_defaults_to_the_real_model(real_model):
     factory = DefaultDetectorFactory(None)
-    assert factory._model_identity().startswith("scopepilot-nano-real.onnx:")
+    assert factory._model_identity().startswith("scopepilot-lite0-real.onnx:")
     assert factory.fallback() is None
     assert DefaultDetectorFactory(str(vision.SHIPPED_MODEL)).cache_key() != factory.cache_key()
 
@@ -104,7 +104,7 @@ def test_finding_videos_warns_once_about_the_fallback(no_real_model, monkeypatch
     writer.release()
     video.discover(clip.parent, DefaultDetectorFactory(None))
     video.discover(clip.parent, None)
-    assert capsys.readouterr().err.count("scopepilot-nano-real.onnx is not installed") == 1
+    assert capsys.readouterr().err.count("scopepilot-lite0-real.onnx is not installed") == 1
     video.discover(clip.parent, DefaultDetectorFactory(str(vision.SHIPPED_MODEL)))
     assert capsys.readouterr().err == ""
 

@@ -125,7 +125,7 @@ def test_the_page_names_the_frames_licence_and_shows_the_stills(demo):
     assert 'src="annotated.mp4"' in page
 
 
-def test_the_mosaic_tiles_the_stills_with_the_labelled_boxes_in_green(demo, data):
+def test_the_mosaic_tiles_the_stills_with_the_labelled_boxes_in_yellow(demo, data):
     from scopepilot.cli.real_demo import GROUND_TRUTH_BGR, MOSAIC
 
     mosaic = cv2.imread(str(demo / MOSAIC))
@@ -133,8 +133,8 @@ def test_the_mosaic_tiles_the_stills_with_the_labelled_boxes_in_green(demo, data
     tile_h = round(H * 480 / W)
     assert mosaic.shape[:2] == (tile_h, 3 * 480)  # three stills in one row, each 480 px wide
     still = cv2.resize(cv2.imread(str(demo / "still.png")), (480, tile_h), interpolation=cv2.INTER_AREA)
-    green = np.all(np.abs(mosaic[:, :480].astype(int) - GROUND_TRUTH_BGR) < 60, axis=2)
-    was_green = np.all(np.abs(still.astype(int) - GROUND_TRUTH_BGR) < 60, axis=2)
+    green = np.all(np.abs(mosaic[:, :480].astype(int) - GROUND_TRUTH_BGR) < 30, axis=2)
+    was_green = np.all(np.abs(still.astype(int) - GROUND_TRUTH_BGR) < 30, axis=2)
     assert green.sum() > was_green.sum() + 100  # the boxes' outlines were drawn over the still
 
 

@@ -49,7 +49,7 @@ MOSAIC = "mosaic.png"
 FILES = ("frames.mp4", "frames.csv", "tips.csv", "annotated.mp4", "annotated.webm", "metrics.json", "index.html",
          MOSAIC)
 STILLS = "still*.png"
-GROUND_TRUTH_BGR = (0, 200, 0)
+GROUND_TRUTH_BGR = (0, 255, 255)  # yellow: the overlay draws detections in its class colours
 #: OpenCV's codec per container, as render/annotate.py writes the vision loop's videos
 CODECS = {".mp4": "mp4v", ".webm": "VP80"}
 EXIT_INTERRUPTED = 130
@@ -102,7 +102,7 @@ class DemoRun:
         "or the VOC Annotations folder) the page gives detect-eval's pipeline figures, counted from "
         "tips.csv against the instrument boxes (SpecimenBag is no instrument). Writes index.html, "
         "still.png and a few more annotated stills, mosaic.png (the stills tiled, with the labelled boxes in "
-        "green when --labels is given), frames.csv (the source file of each frame) and "
+        "yellow when --labels is given), frames.csv (the source file of each frame) and "
         "metrics.json into --out. The frames are CC BY-NC-SA 4.0 (non-commercial research, share-alike): "
         "so is what is made from them, and the page says so. Example: scopepilot real-demo --frames "
         "../shared/data/m2cai16-tool-locations --video v07 --out runs/real-demo"
@@ -467,7 +467,7 @@ def _still_name(k: int) -> str:
 
 
 def _write_mosaic(path: Path, stills: Sequence[tuple[Path, np.ndarray | None]]) -> None:
-    """The stills side by side, each with its ground-truth instrument boxes in green over what the pipeline drew.
+    """The stills side by side, each with its ground-truth instrument boxes in yellow over what the pipeline drew.
 
     A reader then sees at a glance which tips fall inside a labelled working end and which do
     not (a still missing from disk, a frame ``track`` could not read, is left out).
@@ -619,8 +619,8 @@ def _stills_html(run: DemoRun) -> str:
         f"<figcaption><small>{_e(name)}: frame {i}, {_e(run.images[i].name)} "
         f"({_frame_number(run.images[i]) / RECORDING_FPS:.0f} s into the recording)</small></figcaption></figure>"
         for name, i in run.stills)
-    truth = (" The mosaic draws the labelled instrument boxes in green over them: a tip outside every "
-             "green box is a false tip, a green box without a tip a missed instrument."
+    truth = (" The mosaic draws the labelled instrument boxes in yellow over them: a tip outside every "
+             "yellow box is a false tip, a yellow box without a tip a missed instrument."
              if run.labels is not None else "")
     return (f"<h2>Stills</h2>\n{cells}\n<p>All stills in one picture: <a href=\"{MOSAIC}\">{MOSAIC}</a>.{truth}</p>")
 

@@ -43,7 +43,9 @@ def check_out(path: Path, check, option: str = "--out", inputs=()) -> Path:
     help=(
         "Train a tip detector with Ultralytics, offline: the network is built from a model yaml "
         "(random initialization, nothing is downloaded), then exported to ONNX for `scopepilot track`. "
-        "Shipped configs: scopepilot-nano (fast default), yolov3-darknet53-tableii (seed 001 Table II, "
+        "Shipped configs: scopepilot-nano (fast default), scopepilot-lite0 (an EfficientNet-Lite0 backbone "
+        "with ImageNet weights from the installed train extra, for small real data sets), "
+        "yolov3-darknet53-tableii (seed 001 Table II, "
         "640x480), yolov5s-appendix-d2 (seed 000 Appendix D.2, 608x608). A .pt file as --model "
         "continues training from its weights (AdamW at a low learning rate, no warm-up). "
         "Needs the 'train' extra."
@@ -93,7 +95,8 @@ def train(
             result = train_model(data, model, epochs, imgsz, out, batch=batch, workers=workers, seed=seed,
                                  export_imgsz=exp, threads=threads, flipud=flipud, save_epochs=save_epochs,
                                  real_optics=real_optics, resume=resume, lr0=lr0, nominal_batch=nominal_batch,
-                                 on_epoch=lambda e, n: progress.update(task, completed=min(e, n)))
+                                 # the run's own epoch count: a resumed run keeps the one it started with
+                                 on_epoch=lambda e, n: progress.update(task, completed=min(e, n), total=n))
         except (ImportError, RuntimeError) as exc:  # the training extra is not installed
             fail(str(exc))
     m = result.metrics

@@ -30,13 +30,17 @@ FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-320x416-int8.
 #: the shipped weights at 384×512 in float, the file the default is quantized from: the reference,
 #: and the choice on an x86 CPU without VNNI, where ONNX Runtime's int8 kernels may saturate
 FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512-float.onnx"
-#: The detector trained on real laparoscopic frames (m2cai16-tool-locations, ``vision/models/scopepilot-nano-real.md``):
-#: 256×416 input, int8, classes Grasper, Bipolar, Hook, Scissors, Clipper, Irrigator. The default of the
-#: commands that read real video; its weights carry the training data's CC BY-NC-SA 4.0 terms
-#: (:mod:`scopepilot.vision.licence`). Until the file is installed those commands fall back to SHIPPED_MODEL.
-REAL_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real.onnx"
+#: The detector trained on real laparoscopic frames (m2cai16-tool-locations, ``vision/models/scopepilot-lite0-real.md``):
+#: an ImageNet-pretrained EfficientNet-Lite0 backbone under the nano's head, 192×320 input, int8, classes Grasper,
+#: Bipolar, Hook, Scissors, Clipper, Irrigator. The default of the commands that read real video; its weights carry
+#: the training data's CC BY-NC-SA 4.0 terms (:mod:`scopepilot.vision.licence`). Until the file is installed those
+#: commands fall back to SHIPPED_MODEL.
+REAL_MODEL = Path(__file__).with_name("models") / "scopepilot-lite0-real.onnx"
 #: the real-trained weights in float, the file REAL_MODEL is quantized from (reference; CPUs without VNNI)
-REAL_FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real-float.onnx"
+REAL_FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-lite0-real-float.onnx"
+#: the real-trained default before it (scopepilot-nano fine-tuned from the render-trained weights; its card ``scopepilot-nano-real.md``), kept
+#: for comparison (``benchmarks/bench_real.py`` times it beside the default; ``--model`` by path)
+EARLIER_REAL_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real.onnx"
 
 
 def load_detector(
@@ -80,7 +84,7 @@ def load_detector(
 
 
 __all__ = [
-    "AlgorithmBConfig", "Detection", "Detector", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
+    "AlgorithmBConfig", "Detection", "Detector", "EARLIER_REAL_MODEL", "FrameError", "FrameResult", "FusionConfig", "ModelLoadError",
     "FAST_MODEL", "FLOAT_MODEL", "OnnxDetector", "PerceptionConfig", "REAL_FLOAT_MODEL", "REAL_MODEL", "SHIPPED_MODEL", "SYNTHETIC_MODEL", "TipEstimate", "TipPipeline", "TrackingPoint",
     "fuse", "load_detector", "locate_tip",
 ]

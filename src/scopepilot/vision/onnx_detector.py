@@ -107,7 +107,7 @@ def warn_if_int8_unsafe(model_path: Path, meta: dict[str, str], stacklevel: int 
         warnings.warn(
             f"model '{model_path.name}' is int8 but this x86 CPU has no VNNI instructions: ONNX Runtime's int8 "
             "kernels may saturate here and lose accuracy; use a float export of the same weights (for the "
-            "real-trained default scopepilot.vision.REAL_FLOAT_MODEL, `--model .../scopepilot-nano-real-float.onnx`; "
+            "real-trained default scopepilot.vision.REAL_FLOAT_MODEL, `--model .../scopepilot-lite0-real-float.onnx`; "
             "for the render-trained one FLOAT_MODEL, `--model .../scopepilot-nano-384x512-float.onnx`)",
             RuntimeWarning, stacklevel=stacklevel + 1,
         )

@@ -37,7 +37,17 @@ def _ultralytics() -> Any:
         raise RuntimeError(
             "ultralytics is not installed; install the training extra: pip install 'scopepilot[train]'"
         ) from exc
+    _register_backbones()
     return ultralytics
+
+
+def _register_backbones() -> None:
+    """Make the pretrained backbone of ``scopepilot-lite0.yaml`` known, where the train extra installed it."""
+    try:
+        from scopepilot.vision import pretrained_backbone  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - torch missing: nothing can be built anyway
+        return
+    pretrained_backbone.register()
 
 
 def resolve_model_config(model: str | Path) -> Path:
