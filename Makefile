@@ -38,7 +38,7 @@ demo: $(CORE)
 
 ## demo-real: the perception on real frames: video v07 of m2cai16-tool-locations (not trained on) as a
 ## stop-motion clip through `track` with the default (real-trained) detector, scored against its boxes;
-## writes runs/real-demo (annotated video, stills, figures, index.html; CC BY-NC-SA 4.0 like the frames)
+## writes runs/real-demo (annotated video, stills, mosaic.png, figures, index.html; CC BY-NC-SA 4.0 like the frames)
 M2CAI16 ?= ../shared/data/m2cai16-tool-locations
 demo-real: $(CORE)
 	$(BIN)/scopepilot real-demo --frames $(M2CAI16) --video v07 --labels $(M2CAI16)/Annotations --out runs/real-demo

@@ -62,7 +62,9 @@ def test_a_static_tip_beyond_R_is_brought_inside_r():
         step = pilot.step(pilot.see(tip), DT)
         assert isinstance(step, PilotStep) and step.lens.rcm_error < 1e-9 and not step.plan.unreachable
     d1 = float(CAM.distance_from_centre(pilot.see(tip))[0])
-    assert d1 < profile.r_px
+    # the speed falls to zero at r, so the tip settles onto the inner circle from outside: on this
+    # machine 6e-12 px beyond it, on others a step's overshoot inside (the circle is the law's edge)
+    assert d1 <= profile.r_px + 1e-6
     assert pilot.measure().lens.psi == pytest.approx(pilot.psi_ref, abs=1e-9)  # the image kept its roll
 
 
