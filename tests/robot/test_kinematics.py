@@ -78,6 +78,18 @@ def test_ik_round_trip_on_random_reachable_poses(name, data):
         np.testing.assert_allclose(nearest, q, atol=1e-7)
 
 
+def test_ik_finds_a_pose_with_a_joint_on_its_limit_beside_the_wrist_singularity():
+    # found by the round-trip property: θ6 at its limit (−174°) with |s5| = 6e-5, where θ6's rounding
+    # noise (3e-12 rad) put the closed-form value just past the limit and no branch was returned
+    arm = ARMS["mycobot_pro600"]
+    q = np.array([0.0, 0.0, 0.0, -2.0, -6.103515625e-05, arm.qlim[0, 5]])
+    T = arm.fkine(q)
+    branches = arm.ikine_all(T, q)
+    assert len(branches) >= 1 and all(arm.within_limits(b) for b in branches)
+    sol = arm.ikine_nearest(T, q)
+    assert sol.success and np.allclose(arm.fkine(sol.q), T, atol=1e-8)
+
+
 def test_ik_finds_all_eight_branches_of_a_generic_pose():
     arm = ARMS["ur3"]
     q = np.array([1.0, -2.0, 1.5, -1.0, 0.8, 0.0])  # a pose every shoulder/elbow/wrist choice can reach

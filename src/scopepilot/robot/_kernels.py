@@ -132,19 +132,27 @@ def _inv_link(alpha, a, d, theta, out):
     out[3, 3] = 1.0
 
 
+#: how far beyond a joint limit (rad) a closed-form value still counts as on the limit (see _wrap_near)
+LIMIT_SLACK = 1e-9
+
+
 @njit(cache=True)
 def _wrap_near(q, ref, lo, hi):
-    """The value q + 2πk inside [lo, hi] nearest ref; NaN when none is inside."""
+    """The value q + 2πk inside [lo, hi] nearest ref; NaN when none is inside.
+
+    A value up to ``LIMIT_SLACK`` beyond a limit counts as on it (and is clamped to it): near the
+    wrist singularity θ6 carries ≈ 2e-16 / |s5| rad of rounding noise (3e-12 rad at |s5| = 6e-5), so
+    a pose reached with a joint exactly at its limit would otherwise be declared out of limits."""
     best = math.nan
     best_dist = math.inf
     base = q + TWO_PI * round((ref - q) / TWO_PI)
     for k in range(-2, 3):
         c = base + TWO_PI * k
-        if lo - 1e-12 <= c <= hi + 1e-12:
+        if lo - LIMIT_SLACK <= c <= hi + LIMIT_SLACK:
             dist = abs(c - ref)
             if dist < best_dist:
                 best_dist = dist
-                best = c
+                best = min(hi, max(lo, c))
     return best
 
 
