@@ -118,6 +118,7 @@ def test_tip_figures_are_those_of_the_track_csv(scored):
     assert p["false_tips_per_frame"] == pytest.approx((totals["tips"] - totals["tips_in_box"]) / len(SIZES))
     assert p["fused_nearer_share"] == pytest.approx(totals["nearer"] / totals["compared"])
     assert p["settings"]["hold_s"] == 0.0 and p["settings"]["conf"] == 0.25
+    assert report["nms_iou"] == p["settings"]["iou"] == 0.7  # the file carries none: Ultralytics' default
 
 
 def test_tip_figures_count_what_the_labels_say(scored):

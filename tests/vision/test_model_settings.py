@@ -1,11 +1,13 @@
-"""A detector file carries its Algorithm B setting; the pipeline uses it unless the configuration gives one."""
+"""A detector file carries its Algorithm B setting and NMS IoU; the pipeline uses them unless the user gives their own."""
 
 import shutil
 
+import numpy as np
 import pytest
 
 from scopepilot.vision import SYNTHETIC_MODEL, AlgorithmBConfig, PerceptionConfig, TipPipeline, load_detector
-from scopepilot.vision.model_settings import algorithm_b_of, write_algorithm_b
+from scopepilot.vision.model_settings import (DEFAULT_NMS_IOU, algorithm_b_of, detector_nms_iou, nms_iou_of, write_algorithm_b,
+                                              write_nms_iou)
 
 
 @pytest.fixture()
@@ -50,3 +52,98 @@ def test_export_refuses_an_unknown_setting_name(tmp_path):
     res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
                                    "--algorithm-b", "shiny"])
     assert res.exit_code == 2 and "--algorithm-b: must be one of seed, rendered, real" in " ".join(res.output.split())
+
+
+# --- the NMS IoU the file carries ------------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def carrying_model(tmp_path):
+    pytest.importorskip("onnx")
+    path = tmp_path / "n.onnx"
+    shutil.copyfile(SYNTHETIC_MODEL, path)
+    write_nms_iou(path, 0.5)
+    return path
+
+
+def _two_boxes_of_iou_0_6(n_classes: int):
+    """Raw head output (4 + C, 2): two boxes of IoU 0.6 (cx, cy, w, h in input px), both confident."""
+    raw = np.zeros((4 + n_classes, 2), np.float32)
+    raw[:4, 0] = [100, 100, 50, 40]
+    raw[:4, 1] = [110, 100, 50, 40]  # shifted 10 px: intersection 40x40 of 2000+2000 -> 1600/2400 = 0.667
+    raw[4, :] = [0.9, 0.8]
+    return raw
+
+
+def test_the_nms_iou_the_file_carries_is_the_default_and_a_given_one_wins(carrying_model):
+    assert load_detector(carrying_model).iou == 0.5
+    assert load_detector(carrying_model, iou=0.75).iou == 0.75
+    assert load_detector(SYNTHETIC_MODEL).iou == DEFAULT_NMS_IOU == 0.7
+    assert detector_nms_iou(load_detector(carrying_model)) == 0.5 and detector_nms_iou(load_detector(SYNTHETIC_MODEL)) is None
+
+
+def test_the_carried_threshold_suppresses_a_near_duplicate_that_0_7_keeps(carrying_model):
+    det = load_detector(carrying_model, conf=0.25)
+    raw = _two_boxes_of_iou_0_6(len(det.class_names))
+    args = (1.0, 1.0), (0.0, 0.0), (640, 640)
+    assert len(det.decode(raw, *args)) == 1  # IoU 0.667 > 0.5: one box
+    assert len(load_detector(SYNTHETIC_MODEL, conf=0.25).decode(raw, *args)) == 2  # below 0.7: both stay
+
+
+@pytest.mark.parametrize("stored", ["nan", "1.5", "0", "half"])
+def test_a_bad_stored_threshold_is_one_load_error_naming_the_key(carrying_model, stored):
+    from scopepilot.vision import ModelLoadError
+    from scopepilot.vision.model_settings import NMS_IOU_KEY, write_metadata_entry
+
+    write_metadata_entry(carrying_model, NMS_IOU_KEY, stored)
+    with pytest.raises(ModelLoadError, match=r"scopepilot_nms_iou: the NMS IoU must be a number in \(0, 1\]"):
+        load_detector(carrying_model)
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.01, float("nan"), float("inf")])
+def test_writing_refuses_a_threshold_outside_0_1(carrying_model, bad):
+    with pytest.raises(ValueError, match=r"must be a number in \(0, 1\]"):
+        write_nms_iou(carrying_model, bad)
+
+
+def test_the_threshold_is_written_beside_the_other_entries(carrying_model):
+    import onnx
+
+    keys = {p.key: p.value for p in onnx.load(str(carrying_model)).metadata_props}
+    assert nms_iou_of(keys) == 0.5 and "names" in keys
+
+
+def test_export_refuses_a_nan_threshold(tmp_path):
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+
+    weights = tmp_path / "w.pt"
+    weights.write_bytes(b"x")
+    res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
+                                   "--nms-iou", "nan"])
+    assert res.exit_code == 2 and "Invalid value for '--nms-iou'" in " ".join(res.output.split())
+
+
+def test_track_runs_the_carried_threshold_unless_iou_is_given(carrying_model, tmp_path):
+    import cv2
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+    from scopepilot.vision.synthetic import render_frame
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(frames / f"f{i}.png"), render_frame(8_100_000 + i, n_instruments=3).image)
+
+    def csv(model, *extra):
+        out = tmp_path / f"{len(list(tmp_path.glob('*.csv')))}.csv"
+        res = CliRunner().invoke(app, ["track", str(frames), "--hold", "0", "--csv", str(out), "--model", str(model), *extra])
+        assert res.exit_code == 0, res.output
+        return out.read_text()
+
+    carried, plain = csv(carrying_model), csv(SYNTHETIC_MODEL)
+    assert carried != plain  # these frames hold near-duplicate boxes that 0.7 keeps and 0.5 suppresses
+    assert carried == csv(SYNTHETIC_MODEL, "--iou", "0.5")
+    assert csv(carrying_model, "--iou", "0.7") == plain

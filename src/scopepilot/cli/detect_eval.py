@@ -63,7 +63,7 @@ def detect_eval(
                                              ".pt file."),
     split: str = typer.Option("val", "--split", help="Data split to score."),
     conf: float = typer.Option(0.001, "--conf", min=0.0, max=1.0, help="Confidence threshold (low for mAP)."),
-    iou: float = typer.Option(0.7, "--iou", min=0.01, max=1.0, help="NMS IoU threshold."),
+    iou: Optional[float] = typer.Option(None, "--iou", min=0.01, max=1.0, help="NMS IoU threshold of every figure (track's --iou); default: the one the model file carries (0.5 for the real-trained model), else 0.7."),
     imgsz: int = typer.Option(320, "--imgsz", min=32, help="Input size for .pt models (px)."),
     agnostic: bool = typer.Option(False, "--agnostic", help="Class-agnostic NMS (one box per tip, as `track` runs) instead of the class-wise NMS of Ultralytics' validator."),
     single_label: bool = typer.Option(False, "--single-label", help="One class per box, the best (what the pipeline acts on), instead of every class above --conf as Ultralytics' validator decodes; --agnostic implies it."),
@@ -89,7 +89,7 @@ def detect_eval(
     _check_json(json_out, [data, model, *([config] if config is not None else [])])
     agnostic_m = tips = None
     if model.suffix == ".pt":
-        m, per_class, names = _validate_pt(data, model, imgsz, conf, iou), {}, []
+        m, per_class, names = _validate_pt(data, model, imgsz, conf, 0.7 if iou is None else iou), {}, []
         warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
         det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
@@ -98,7 +98,7 @@ def detect_eval(
             warn(f"data classes {list(other)} differ from the model's {list(det.class_names)}")
         # one box per object for the class-agnostic figure; --agnostic already decodes that way
         det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True)
-        pipeline = _track_pipeline(model, track_conf, perception)
+        pipeline = _track_pipeline(model, track_conf, det.iou, perception)
         cols = [TextColumn("[bold]detect-eval {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
         try:
             with Progress(*cols, console=Console(stderr=True)) as progress:
@@ -114,7 +114,8 @@ def detect_eval(
         _print_agnostic(agnostic_m, excluded)
         _print_tips(tips)
     if json_out is not None:
-        report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks)
+        report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
+                         None if model.suffix == ".pt" else det.iou)
         _write_json(json_out, report)
 
 
@@ -183,13 +184,13 @@ def _pipeline_settings(config: Path | None, otsu: bool) -> tuple["PerceptionConf
     return perception, tracks
 
 
-def _track_pipeline(model: Path, conf: float, perception: "PerceptionConfig") -> "TipPipeline":
+def _track_pipeline(model: Path, conf: float, iou: float, perception: "PerceptionConfig") -> "TipPipeline":
     """The pipeline ``track`` runs: its detector (class-agnostic NMS, one class per box) and ``perception``."""
     from scopepilot.cli.track import available_cores
     from scopepilot.vision import ModelLoadError, TipPipeline, load_detector
 
     try:
-        detector = load_detector(model, conf=conf, threads=min(2, available_cores()), agnostic=True)
+        detector = load_detector(model, conf=conf, iou=iou, threads=min(2, available_cores()), agnostic=True)
     except ModelLoadError as exc:
         fail(f"--model: {exc}")
     return TipPipeline(detector, perception)
@@ -273,10 +274,11 @@ def _check_json(path: Path | None, inputs: list[Path]) -> None:
 
 
 def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names: list, agnostic_m, excluded: Sequence[str],
-            tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks") -> dict:
+            tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
+            nms_iou: float | None) -> dict:
     """Every figure of the run as JSON-ready data (a NaN share as ``null``)."""
     report: dict = {
-        "model": str(model), "data": str(data), "split": split,
+        "model": str(model), "data": str(data), "split": split, "nms_iou": nms_iou,
         "frames": tips.frames if tips is not None else None,
         "boxes": agnostic_m.n_labels if agnostic_m is not None else None,
         "detection": {**m, "mAP50_by_class": {str(names[c] if c < len(names) else c): ap for c, ap in sorted(per_class.items())}},
@@ -287,7 +289,7 @@ def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names
                                     "recall": agnostic_m.recall, "boxes": agnostic_m.n_labels, "excluded_classes": list(excluded)}
     if tips is not None:
         report["pipeline"] = {**tips.as_dict(), "settings": {
-            "conf": track_conf, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
+            "conf": track_conf, "iou": nms_iou, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
             "perception": perception.model_dump(mode="json")}}
     return report
 

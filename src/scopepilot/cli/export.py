@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import contextlib
+from pathlib import Path
 from typing import Iterator, Optional
 
 import typer
@@ -22,12 +21,15 @@ console = Console(stderr=True)
 def _report(onnx_path: Path, kind: str = "") -> None:
     """Read the written file back, as `track` and `simulate --vision` will load it, and say what it is."""
     from scopepilot.vision.licence import detector_data_licence
+    from scopepilot.vision.model_settings import detector_nms_iou
     from scopepilot.vision.onnx_detector import OnnxDetector
 
     det = OnnxDetector(onnx_path)
     h, w = det.input_hw
     licence = detector_data_licence(det)
     terms = f", data licence: {licence}" if licence else ""
+    carried = detector_nms_iou(det)
+    terms += f", NMS IoU {carried:g}" if carried is not None else ""
     # soft_wrap: one line whatever the terminal width (a long path must not split the size)
     console.print(escape(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)}{terms})"),
                   soft_wrap=True)
@@ -94,6 +96,10 @@ def export(
         help="The Algorithm B setting the file carries for its boxes (metadata scopepilot_algorithm_b), used by "
              "track, stats and detect-eval unless a --config gives perception.algorithm_b: 'real' for weights "
              "trained on real frames (glint rejection), 'rendered' for the rendered view, 'seed' for seed 000's."),
+    nms_iou: Optional[float] = typer.Option(
+        None, "--nms-iou", min=0.01, max=1.0,
+        help="The NMS IoU threshold the file carries (metadata scopepilot_nms_iou), used by track, stats and "
+             "detect-eval unless their --iou is given; without it they use 0.7. 0.5 for the real-trained model."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import export_onnx
 
@@ -112,6 +118,10 @@ def export(
                 from scopepilot.vision.model_settings import write_algorithm_b
 
                 write_algorithm_b(tmp, setting)
+            if nms_iou is not None:
+                from scopepilot.vision.model_settings import write_nms_iou
+
+                write_nms_iou(tmp, nms_iou)
     except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
         fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     _report(out)

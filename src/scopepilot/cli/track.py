@@ -68,6 +68,7 @@ def track(
     max_frames: Optional[int] = typer.Option(None, "--max-frames", min=1, help="Stop after this many frames."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, show_default="2, or the cores available if fewer",
                                           help="ONNX Runtime intra-op threads; more than the CPU cores available is lowered to that number, with a warning."),
+    iou: Optional[float] = typer.Option(None, "--iou", min=0.01, max=1.0, help="NMS IoU threshold; default: the one the model file carries (0.5 for the real-trained model), else 0.7."),
     class_nms: bool = typer.Option(False, "--class-nms", help="Class-wise NMS (Ultralytics' default) instead of one box per tip."),
     spin: bool = typer.Option(False, "--spin", help="Busy-waiting ONNX Runtime threads: faster on an idle CPU, slower on a shared one."),
 ) -> None:
@@ -90,7 +91,7 @@ def track(
     model_path = resolve_model_option(model)
     _check_outputs(input, model_path, config, csv, out, camera_file)
     try:
-        detector = load_detector(model_path, conf=conf, threads=threads, spin=spin, agnostic=not class_nms)
+        detector = load_detector(model_path, conf=conf, iou=iou, threads=threads, spin=spin, agnostic=not class_nms)
         source = open_source(input, fps=fps, max_frames=max_frames)
     except (ModelLoadError, SourceError) as exc:
         fail(str(exc))

@@ -44,7 +44,8 @@ EARLIER_REAL_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-real.
 
 
 def load_detector(
-    model_path: str | Path | None = None, conf: float = 0.25, iou: float = 0.7, threads: int = 2, spin: bool = False,
+    model_path: str | Path | None = None, conf: float = 0.25, iou: float | None = None, threads: int = 2,
+    spin: bool = False,
     agnostic: bool = True,
 ) -> OnnxDetector:
     """The ONNX Runtime tip detector.
@@ -60,8 +61,11 @@ def load_detector(
         endoscope views, :data:`SHIPPED_MODEL`) when omitted: the simulator's vision loop runs
         on renders. Commands that read real video resolve their default with
         :func:`scopepilot.vision.model_names.resolve_model` instead.
-    conf, iou : float
-        Confidence and NMS IoU thresholds.
+    conf : float
+        Confidence threshold.
+    iou : float, optional
+        NMS IoU threshold; by default the one the file carries (0.5 for :data:`REAL_MODEL`),
+        else 0.7.
     threads : int
         ONNX Runtime intra-op threads. Use 1 per worker when running many processes.
     spin : bool

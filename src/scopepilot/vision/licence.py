@@ -130,12 +130,6 @@ def write_data_licence(model_path: str | Path, text: str) -> None:
     ImportError
         When ``onnx`` is not installed.
     """
-    import onnx
+    from scopepilot.vision.model_settings import write_metadata_entry
 
-    value = check_licence_text(text)
-    model = onnx.load(str(model_path))
-    kept = [(p.key, p.value) for p in model.metadata_props if p.key != DATA_LICENCE_KEY]
-    del model.metadata_props[:]
-    for key, val in [*kept, (DATA_LICENCE_KEY, value)]:
-        model.metadata_props.add(key=key, value=val)
-    onnx.save(model, str(model_path))
+    write_metadata_entry(model_path, DATA_LICENCE_KEY, check_licence_text(text))

@@ -7,6 +7,12 @@ real-trained detector. So the setting travels inside the ONNX file (metadata key
 ``scopepilot_algorithm_b``, JSON), written by ``scopepilot export --algorithm-b`` and read
 by :class:`~scopepilot.vision.pipeline.TipPipeline` whenever the user's configuration gives
 no ``perception.algorithm_b`` of its own.
+
+The NMS IoU threshold belongs to the boxes too: real instruments rarely overlap, and a
+detector trained on few real frames scatters near-duplicate boxes along a shaft, so the
+real-trained file carries a lower one than Ultralytics' 0.7 (metadata key
+``scopepilot_nms_iou``, written by ``scopepilot export --nms-iou``). An
+:class:`~scopepilot.vision.onnx_detector.OnnxDetector` built without ``iou`` uses it.
 """
 
 from __future__ import annotations
@@ -17,6 +23,9 @@ from typing import Mapping
 from scopepilot.vision.algorithm_b import AlgorithmBConfig
 
 ALGORITHM_B_KEY = "scopepilot_algorithm_b"
+NMS_IOU_KEY = "scopepilot_nms_iou"
+#: the NMS IoU of a file that carries none (Ultralytics' default)
+DEFAULT_NMS_IOU = 0.7
 
 #: the named settings ``scopepilot export --algorithm-b`` writes
 PRESETS = {"seed": AlgorithmBConfig, "rendered": AlgorithmBConfig.rendered, "real": AlgorithmBConfig.real}
@@ -35,11 +44,49 @@ def detector_algorithm_b(detector: object) -> AlgorithmBConfig | None:
 
 def write_algorithm_b(model_path: str | Path, config: AlgorithmBConfig) -> None:
     """Store ``config`` in an ONNX file's metadata, in place; every other entry is kept (needs ``onnx``)."""
+    write_metadata_entry(model_path, ALGORITHM_B_KEY, config.model_dump_json())
+
+
+def check_nms_iou(value: object, where: str) -> float:
+    """``value`` as an NMS IoU threshold in (0, 1]; anything else is a ValueError naming ``where``."""
+    try:
+        iou = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        iou = float("nan")
+    if not 0.0 < iou <= 1.0:  # also false for NaN
+        raise ValueError(f"{where}: the NMS IoU must be a number in (0, 1], got {value!r}")
+    return iou
+
+
+def nms_iou_of(metadata: Mapping[str, str]) -> float | None:
+    """The NMS IoU stored in a model's metadata, ``None`` when it has none.
+
+    Raises
+    ------
+    ValueError
+        When the stored value is not a number in (0, 1].
+    """
+    raw = metadata.get(NMS_IOU_KEY)
+    return None if raw is None else check_nms_iou(raw, f"metadata {NMS_IOU_KEY}")
+
+
+def detector_nms_iou(detector: object) -> float | None:
+    """The NMS IoU a loaded detector's file carries (other detectors, or a file without one: ``None``)."""
+    return nms_iou_of(getattr(detector, "_meta", None) or {})
+
+
+def write_nms_iou(model_path: str | Path, iou: float) -> None:
+    """Store the NMS IoU threshold in an ONNX file's metadata, in place (needs ``onnx``)."""
+    write_metadata_entry(model_path, NMS_IOU_KEY, repr(check_nms_iou(iou, "nms iou")))
+
+
+def write_metadata_entry(model_path: str | Path, key: str, value: str) -> None:
+    """Set one metadata entry of an ONNX file in place, keeping every other entry."""
     import onnx
 
     model = onnx.load(str(model_path))
-    kept = [(p.key, p.value) for p in model.metadata_props if p.key != ALGORITHM_B_KEY]
+    kept = [(p.key, p.value) for p in model.metadata_props if p.key != key]
     del model.metadata_props[:]
-    for key, value in [*kept, (ALGORITHM_B_KEY, config.model_dump_json())]:
-        model.metadata_props.add(key=key, value=value)
+    for k, v in [*kept, (key, value)]:
+        model.metadata_props.add(key=k, value=v)
     onnx.save(model, str(model_path))

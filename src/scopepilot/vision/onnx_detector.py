@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from scopepilot.vision.detection import Detection, validate_frame
+from scopepilot.vision.model_settings import DEFAULT_NMS_IOU, nms_iou_of
 
 
 class ModelLoadError(RuntimeError):
@@ -122,8 +123,9 @@ class OnnxDetector:
         ``.onnx`` file exported by Ultralytics (``format="onnx"``, no NMS in the graph).
     conf : float
         Confidence threshold in [0, 1].
-    iou : float
-        IoU threshold of the non-maximum suppression.
+    iou : float, optional
+        IoU threshold of the non-maximum suppression; by default the one the file carries
+        (metadata ``scopepilot_nms_iou``, :mod:`scopepilot.vision.model_settings`), else 0.7.
     max_det : int
         Most detections kept per frame.
     threads : int
@@ -149,7 +151,7 @@ class OnnxDetector:
         self,
         model_path: str | Path,
         conf: float = 0.25,
-        iou: float = 0.7,
+        iou: float | None = None,
         max_det: int = 300,
         threads: int = 2,
         class_names: Sequence[str] | None = None,
@@ -157,10 +159,11 @@ class OnnxDetector:
         agnostic: bool = True,
         multi_label: bool = False,
     ) -> None:
-        if not 0.0 <= conf <= 1.0 or not 0.0 < iou <= 1.0:
+        if not 0.0 <= conf <= 1.0 or not (iou is None or 0.0 < iou <= 1.0):
             raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
         self.model_path = Path(model_path)
-        self.conf, self.iou, self.max_det, self.threads = float(conf), float(iou), int(max_det), int(threads)
+        self.conf, self.max_det, self.threads = float(conf), int(max_det), int(threads)
+        self._given_iou = None if iou is None else float(iou)
         if self.threads < 1:
             raise ValueError(f"onnx detector: threads must be >= 1, got {threads}")
         self.spin = bool(spin)
@@ -211,6 +214,11 @@ class OnnxDetector:
             raise ModelLoadError(f"model '{p}': {n_classes} class channels but {len(names)} class names")
         self._names = names
         self._meta = dict(meta)
+        try:  # the caller's threshold, else the file's own, else Ultralytics' default
+            carried = nms_iou_of(self._meta)
+        except ValueError as exc:
+            raise ModelLoadError(f"model '{p}': {exc}") from None
+        self.iou = next(x for x in (self._given_iou, carried, DEFAULT_NMS_IOU) if x is not None)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

@@ -44,14 +44,17 @@ class DefaultDetectorFactory:
         ONNX Runtime threads per worker. One by default: the engine already runs one
         worker per core, and more threads than cores slow every worker down. Not part
         of the cache key: it changes the speed, not the detections.
-    conf, iou : float
-        Confidence and NMS IoU thresholds (``load_detector``'s defaults).
+    conf : float
+        Confidence threshold (``load_detector``'s default).
+    iou : float, optional
+        NMS IoU threshold; ``None``, the default, is the one the model file carries
+        (``load_detector``'s default).
     agnostic : bool
         Class-agnostic NMS (``load_detector``'s default).
     """
 
     def __init__(self, model_path: str | None = None, threads: int = 1, conf: float = 0.25,
-                 iou: float = 0.7, agnostic: bool = True) -> None:
+                 iou: float | None = None, agnostic: bool = True) -> None:
         self.model_path = model_path
         self.threads = threads
         self.conf, self.iou, self.agnostic = conf, iou, agnostic
