@@ -310,8 +310,23 @@ def test_achroma_channel_marks_grey_and_black_metal_not_tissue_nor_vignette():
     assert g[4] == 0  # the scope's black vignette (V < dark_v): no metal
 
 
+@pytest.mark.parametrize("confidence, kept", [(0.59, False), (0.6, True), (0.95, True)])
+def test_keep_conf_keeps_a_confident_detection_that_the_glint_test_rejects(confidence, kept):
+    img = _tissue(seed=2)
+    _glint(img, (80, 60), 14)
+    box = Detection(80, 60, 60, 60, confidence, 0, "Grasper")
+    e = locate_tip(img, box, GLINT_CFG.model_copy(update={"keep_conf": 0.6}))
+    assert e.rejected is not kept
+    if kept:  # the detector is trusted; the estimate is what the pixels give (its shares say why it was doubtful)
+        assert e.reason == "" and e.glint_share > 0.6 and np.hypot(e.u - 80, e.v - 60) <= 30 * np.sqrt(2)
+    else:
+        assert e.reason in ("specular", "no_instrument")
+    assert locate_tip(img, box, GLINT_CFG).rejected  # without keep_conf the tests decide alone, at any confidence
+
+
 @pytest.mark.parametrize("kwargs", [{"glint_v_min": 256}, {"glint_dilate": 16}, {"max_glint_share": 1.5},
-                                    {"min_share": -0.1}, {"channel": "hsv"}, {"min_share": float("nan")}])
+                                    {"min_share": -0.1}, {"channel": "hsv"}, {"min_share": float("nan")},
+                                    {"keep_conf": 1.5}, {"keep_conf": float("nan")}, {"keep_conf": -0.1}])
 def test_config_rejects_bad_glint_parameters(kwargs):
     with pytest.raises(ValidationError):
         AlgorithmBConfig(**kwargs)

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from track_csv_rows import track_csv_frames
 from scopepilot.cli import app
-from scopepilot.vision import SYNTHETIC_MODEL, Detection, OnnxDetector
+from scopepilot.vision import SYNTHETIC_MODEL, AlgorithmBConfig, Detection, OnnxDetector
 from scopepilot.vision.evaluation import evaluate_class_agnostic, evaluate_detector
 from scopepilot.vision.synthetic import render_frame
 
@@ -119,6 +119,7 @@ def test_tip_figures_are_those_of_the_track_csv(scored):
     assert p["fused_nearer_share"] == pytest.approx(totals["nearer"] / totals["compared"])
     assert p["settings"]["hold_s"] == 0.0 and p["settings"]["conf"] == 0.25
     assert report["nms_iou"] == p["settings"]["iou"] == 0.7  # the file carries none: Ultralytics' default
+    assert p["settings"]["algorithm_b"] == AlgorithmBConfig().model_dump(mode="json")  # nor an Algorithm B setting: the seed's
 
 
 def test_tip_figures_count_what_the_labels_say(scored):

@@ -51,7 +51,7 @@ def test_export_refuses_an_unknown_setting_name(tmp_path):
     weights.write_bytes(b"x")
     res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
                                    "--algorithm-b", "shiny"])
-    assert res.exit_code == 2 and "--algorithm-b: must be one of seed, rendered, real" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "--algorithm-b: must be one of seed, rendered, real or a .yaml file" in " ".join(res.output.split())
 
 
 # --- the NMS IoU the file carries ------------------------------------------------------------------------------
@@ -147,3 +147,40 @@ def test_track_runs_the_carried_threshold_unless_iou_is_given(carrying_model, tm
     assert carried != plain  # these frames hold near-duplicate boxes that 0.7 keeps and 0.5 suppresses
     assert carried == csv(SYNTHETIC_MODEL, "--iou", "0.5")
     assert csv(carrying_model, "--iou", "0.7") == plain
+
+
+def test_the_shipped_real_files_carry_the_setting_their_card_documents():
+    import yaml
+
+    from scopepilot.vision import REAL_FLOAT_MODEL, REAL_MODEL
+
+    documented = REAL_MODEL.with_name("scopepilot-lite0-real-algorithm-b.yaml")
+    setting = AlgorithmBConfig.model_validate(yaml.safe_load(documented.read_text())["perception"]["algorithm_b"])
+    assert setting == AlgorithmBConfig.real().model_copy(update={"keep_conf": 0.6})
+    for path in (REAL_MODEL, REAL_FLOAT_MODEL):
+        det = load_detector(path)
+        assert TipPipeline(det).algorithm_b == setting and det.iou == 0.5, path
+
+
+def test_export_reads_a_setting_from_a_yaml_file_and_names_its_flaws(tmp_path):
+    from scopepilot.cli.export import _algorithm_b
+    from scopepilot.vision import REAL_MODEL
+
+    documented = REAL_MODEL.with_name("scopepilot-lite0-real-algorithm-b.yaml")
+    assert _algorithm_b(str(documented)).keep_conf == 0.6
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("perception:\n  algorithm_b:\n    keep_conf: 2\n")
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("tracks:\n  hold_s: 0\n")
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+
+    weights = tmp_path / "w.pt"
+    weights.write_bytes(b"x")
+    for path, message in ((bad, "perception.algorithm_b.keep_conf"), (empty, "no perception.algorithm_b section"),
+                          (tmp_path / "none.yaml", "no such file")):
+        res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
+                                       "--algorithm-b", str(path)])
+        out = " ".join(res.output.split())
+        assert res.exit_code != 0 and message in out and "Traceback" not in out, out

@@ -25,6 +25,7 @@ from scopepilot.cli.errors import fail, warn
 from scopepilot.cli.track import read_yaml_mapping
 
 if TYPE_CHECKING:
+    from scopepilot.vision.algorithm_b import AlgorithmBConfig
     from scopepilot.vision.pipeline import PerceptionConfig, TipPipeline
     from scopepilot.vision.tip_metrics import FrameTips, TipMetrics
     from scopepilot.vision.tip_tracks import TipTracks
@@ -115,7 +116,8 @@ def detect_eval(
         _print_tips(tips)
     if json_out is not None:
         report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
-                         None if model.suffix == ".pt" else det.iou)
+                         None if model.suffix == ".pt" else det.iou,
+                         None if model.suffix == ".pt" else pipeline.algorithm_b)
         _write_json(json_out, report)
 
 
@@ -275,7 +277,7 @@ def _check_json(path: Path | None, inputs: list[Path]) -> None:
 
 def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names: list, agnostic_m, excluded: Sequence[str],
             tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
-            nms_iou: float | None) -> dict:
+            nms_iou: float | None, algorithm_b: "AlgorithmBConfig | None") -> dict:
     """Every figure of the run as JSON-ready data (a NaN share as ``null``)."""
     report: dict = {
         "model": str(model), "data": str(data), "split": split, "nms_iou": nms_iou,
@@ -290,7 +292,9 @@ def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names
     if tips is not None:
         report["pipeline"] = {**tips.as_dict(), "settings": {
             "conf": track_conf, "iou": nms_iou, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
-            "perception": perception.model_dump(mode="json")}}
+            "perception": perception.model_dump(mode="json"),
+            # what ran on the boxes: the --config's setting, else the one the model file carries
+            "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json")}}
     return report
 
 

@@ -92,10 +92,11 @@ def export(
         help="The licence of the training data, which the weights carry apart from scopepilot's MIT licence "
              "(one line, e.g. 'CC BY-NC-SA 4.0 (m2cai16-tool)'); written into the ONNX metadata as data_licence."),
     algorithm_b: Optional[str] = typer.Option(
-        None, "--algorithm-b", metavar="seed|rendered|real",
+        None, "--algorithm-b", metavar="seed|rendered|real|FILE.yaml",
         help="The Algorithm B setting the file carries for its boxes (metadata scopepilot_algorithm_b), used by "
              "track, stats and detect-eval unless a --config gives perception.algorithm_b: 'real' for weights "
-             "trained on real frames (glint rejection), 'rendered' for the rendered view, 'seed' for seed 000's."),
+             "trained on real frames (glint rejection), 'rendered' for the rendered view, 'seed' for seed 000's, "
+             "or a YAML file's perception.algorithm_b section (a track --config, or fit-algorithm-b's output)."),
     nms_iou: Optional[float] = typer.Option(
         None, "--nms-iou", min=0.01, max=1.0,
         help="The NMS IoU threshold the file carries (metadata scopepilot_nms_iou), used by track, stats and "
@@ -128,14 +129,36 @@ def export(
 
 
 def _algorithm_b(name: str | None):
-    """``--algorithm-b`` as a setting, ``None`` when not given; an unknown name is one error line."""
+    """``--algorithm-b`` as a setting, ``None`` when not given; an unknown name or a bad file is one error line."""
     from scopepilot.vision.model_settings import PRESETS
 
     if name is None:
         return None
-    if name not in PRESETS:
-        fail(f"--algorithm-b: must be one of {', '.join(PRESETS)}, got {name!r}")
-    return PRESETS[name]()
+    if name in PRESETS:
+        return PRESETS[name]()
+    if Path(name).suffix.lower() in (".yaml", ".yml"):
+        return _algorithm_b_file(Path(name))
+    fail(f"--algorithm-b: must be one of {', '.join(PRESETS)} or a .yaml file, got {name!r}")
+
+
+def _algorithm_b_file(path: Path):
+    """The ``perception.algorithm_b`` section of a YAML file, validated; any flaw is one line naming the file."""
+    from pydantic import ValidationError
+
+    from scopepilot.cli.errors import validation_message
+    from scopepilot.cli.track import read_yaml_mapping
+    from scopepilot.vision import AlgorithmBConfig
+
+    where = f"--algorithm-b {path}"
+    if not path.is_file():
+        fail(f"{where}: no such file")
+    section = (read_yaml_mapping(path, where).get("perception") or {})
+    if not isinstance(section, dict) or section.get("algorithm_b") is None:
+        fail(f"{where}: no perception.algorithm_b section (write it as track's --config has it)")
+    try:
+        return AlgorithmBConfig.model_validate(section["algorithm_b"])
+    except ValidationError as err:
+        fail(f"{where}: " + validation_message(err, prefix="perception.algorithm_b."))
 
 
 def _write_licence(path: Path, licence: str) -> None:

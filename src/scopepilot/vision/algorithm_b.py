@@ -39,6 +39,13 @@ and black metal against red tissue; ``channel="achroma_frame"`` does so relative
 frame's own tissue: metal reflects the red around it and is tinted, but stays less saturated
 than the tissue under the same light; :meth:`AlgorithmBConfig.real` is the setting fitted on
 real frames (``scopepilot fit-algorithm-b``, :mod:`scopepilot.vision.algorithm_b_fit`).
+
+The tests judge the pixels alone, and close-up polished jaws are as white as a glint. A
+detector trained on real frames is rarely confident on bare tissue, so ``keep_conf`` (off by
+default) keeps the tip of every detection at or above that confidence whatever the tests
+say: on the tuning video v07, 11 of the 12 instrument boxes whose only detection was
+rejected had one at confidence ≥ 0.5 (10 of them Bipolar jaws), and none of the 4
+rejections off the instruments did.
 """
 
 from __future__ import annotations
@@ -95,6 +102,11 @@ class AlgorithmBConfig(BaseModel):
     min_share : float
         Reject when the instrument pixels cover less than this share of the box area
         ``w_b·h_b`` (0: never, the seed's fallback to the ROI centre stays).
+    keep_conf : float or None
+        A detection of at least this confidence is never rejected (its barycenter, or the
+        ROI centre flagged low quality, is kept); ``None`` (default): the tests decide alone.
+        It needs the detector's confidence, so ``fit-algorithm-b`` (on label boxes) does not
+        fit it; it is chosen with a detector on a tuning video.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf refused, naming the field
@@ -114,6 +126,7 @@ class AlgorithmBConfig(BaseModel):
     glint_dilate: int = Field(2, ge=0, le=15)
     max_glint_share: float = Field(1.0, ge=0.0, le=1.0)
     min_share: float = Field(0.0, ge=0.0, le=1.0)
+    keep_conf: float | None = Field(None, ge=0.0, le=1.0)
 
     @classmethod
     def rendered(cls) -> "AlgorithmBConfig":
@@ -364,8 +377,13 @@ def locate_tip(image_bgr: np.ndarray, det: Detection, cfg: AlgorithmBConfig | No
 
 
 def _judge(tip: TipEstimate, share: float, glint_share: float, cfg: AlgorithmBConfig) -> TipEstimate:
-    """``tip`` with its shares, rejected when it is mostly specular or holds too little instrument."""
+    """``tip`` with its shares, rejected when it is mostly specular or holds too little instrument.
+
+    A detection at or above ``keep_conf`` is kept whatever its pixels say.
+    """
     tip = replace(tip, share=share, glint_share=glint_share)
+    if cfg.keep_conf is not None and tip.detection.confidence >= cfg.keep_conf:
+        return tip
     if cfg.glint_reject and glint_share > cfg.max_glint_share:
         return replace(tip, rejected=True, reason="specular")
     if share < cfg.min_share:  # min_share = 0 (the default) never rejects: the seed's fallback stays

@@ -58,7 +58,8 @@ def resolve_model_config(model: str | Path) -> Path:
     for cand in (MODELS_DIR / p.name, MODELS_DIR / f"{p.name}.yaml"):
         if cand.is_file():
             return cand
-    shipped = sorted(x.stem for x in MODELS_DIR.glob("*.yaml"))
+    # network configs only: the folder also holds a detector's Algorithm B setting (a perception yaml)
+    shipped = sorted(x.stem for x in MODELS_DIR.glob("*.yaml") if "backbone:" in x.read_text())
     raise FileNotFoundError(f"model config '{model}' not found; give a yaml path or one of {shipped}")
 
 
