@@ -42,16 +42,21 @@ def test_writing_keeps_the_other_metadata(real_style_model):
     assert len(props) == 1 and algorithm_b_of({p.key: p.value for p in props}) == AlgorithmBConfig.rendered()
 
 
-def test_export_refuses_an_unknown_setting_name(tmp_path):
+def _export(tmp_path, *options) -> tuple[int, str]:
+    """``scopepilot export`` of a stand-in .pt with ``options``: its exit code and output on one line."""
     from typer.testing import CliRunner
 
     from scopepilot.cli import app
 
     weights = tmp_path / "w.pt"
-    weights.write_bytes(b"x")
-    res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
-                                   "--algorithm-b", "shiny"])
-    assert res.exit_code == 2 and "--algorithm-b: must be one of seed, rendered, real or a .yaml file" in " ".join(res.output.split())
+    weights.write_bytes(b"x")  # the options are checked before the weights are read
+    res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"), *options])
+    return res.exit_code, " ".join(res.output.split())
+
+
+def test_export_refuses_an_unknown_setting_name(tmp_path):
+    code, out = _export(tmp_path, "--algorithm-b", "shiny")
+    assert code == 2 and "--algorithm-b: must be one of seed, rendered, real or a .yaml file" in out
 
 
 # --- the NMS IoU the file carries ------------------------------------------------------------------------------
@@ -114,15 +119,8 @@ def test_the_threshold_is_written_beside_the_other_entries(carrying_model):
 
 
 def test_export_refuses_a_nan_threshold(tmp_path):
-    from typer.testing import CliRunner
-
-    from scopepilot.cli import app
-
-    weights = tmp_path / "w.pt"
-    weights.write_bytes(b"x")
-    res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
-                                   "--nms-iou", "nan"])
-    assert res.exit_code == 2 and "Invalid value for '--nms-iou'" in " ".join(res.output.split())
+    code, out = _export(tmp_path, "--nms-iou", "nan")
+    assert code == 2 and "Invalid value for '--nms-iou'" in out
 
 
 def test_track_runs_the_carried_threshold_unless_iou_is_given(carrying_model, tmp_path):
@@ -172,15 +170,7 @@ def test_export_reads_a_setting_from_a_yaml_file_and_names_its_flaws(tmp_path):
     bad.write_text("perception:\n  algorithm_b:\n    keep_conf: 2\n")
     empty = tmp_path / "empty.yaml"
     empty.write_text("tracks:\n  hold_s: 0\n")
-    from typer.testing import CliRunner
-
-    from scopepilot.cli import app
-
-    weights = tmp_path / "w.pt"
-    weights.write_bytes(b"x")
     for path, message in ((bad, "perception.algorithm_b.keep_conf"), (empty, "no perception.algorithm_b section"),
                           (tmp_path / "none.yaml", "no such file")):
-        res = CliRunner().invoke(app, ["export", str(weights), "--imgsz", "320", "--out", str(tmp_path / "o.onnx"),
-                                       "--algorithm-b", str(path)])
-        out = " ".join(res.output.split())
-        assert res.exit_code != 0 and message in out and "Traceback" not in out, out
+        code, out = _export(tmp_path, "--algorithm-b", str(path))
+        assert code == 2 and f"--algorithm-b {path}: {message}" in out and "Traceback" not in out, out
