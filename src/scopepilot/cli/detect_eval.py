@@ -90,7 +90,8 @@ def detect_eval(
     _check_json(json_out, [data, model, *([config] if config is not None else [])])
     agnostic_m = tips = None
     if model.suffix == ".pt":
-        m, per_class, names = _validate_pt(data, model, imgsz, conf, 0.7 if iou is None else iou), {}, []
+        pt_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
+        m, per_class, names = _validate_pt(data, model, imgsz, conf, pt_iou), {}, []
         warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
         det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
@@ -116,7 +117,7 @@ def detect_eval(
         _print_tips(tips)
     if json_out is not None:
         report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
-                         None if model.suffix == ".pt" else det.iou,
+                         pt_iou if model.suffix == ".pt" else det.iou,
                          None if model.suffix == ".pt" else pipeline.algorithm_b)
         _write_json(json_out, report)
 

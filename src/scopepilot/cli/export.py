@@ -99,8 +99,9 @@ def export(
              "or a YAML file's perception.algorithm_b section (a track --config, or fit-algorithm-b's output)."),
     nms_iou: Optional[float] = typer.Option(
         None, "--nms-iou", min=0.01, max=1.0,
-        help="The NMS IoU threshold the file carries (metadata scopepilot_nms_iou), used by track, stats and "
-             "detect-eval unless their --iou is given; without it they use 0.7. 0.5 for the real-trained model."),
+        help="The NMS IoU threshold the file carries (metadata scopepilot_nms_iou), used by track, stats, run and "
+             "detect-eval unless track's or detect-eval's --iou is given; without it they use 0.7. 0.5 for the "
+             "real-trained model."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import export_onnx
 
