@@ -328,9 +328,10 @@ def _make(out: Path, run: DemoRun, pipeline, sv, tracks, boxes) -> None:
         run.metrics = csv_tip_metrics(rows, boxes, run.size)
     picks = pick_stills(rows, boxes, run.n_stills)
     run.stills = [(_still_name(k), i) for k, i in enumerate(picks)]
-    run.webm = _derive_media(out / "annotated.mp4", out / "annotated.webm", _annotated_index(rows),
-                             {i: out / name for name, i in run.stills}, run.fps)
-    _write_mosaic(out / MOSAIC, [(out / name, None if boxes is None else boxes[i]) for name, i in run.stills])
+    run.webm, still_images = _derive_media(out / "annotated.mp4", out / "annotated.webm", _annotated_index(rows),
+                                           {i: out / name for name, i in run.stills}, run.fps)
+    _write_mosaic(out / MOSAIC, [(still_images[i], None if boxes is None else boxes[i])
+                                 for _, i in run.stills if i in still_images])
     atomic_write_text(out / "metrics.json", json.dumps(_metrics_json(run), indent=2, allow_nan=False) + "\n")
     atomic_write_text(out / "index.html", page_html(run))
 
@@ -466,19 +467,18 @@ def _still_name(k: int) -> str:
     return "still.png" if k == 0 else f"still_{k}.png"
 
 
-def _write_mosaic(path: Path, stills: Sequence[tuple[Path, np.ndarray | None]]) -> None:
-    """The stills side by side, each with its ground-truth instrument boxes in yellow over what the pipeline drew.
+def _write_mosaic(path: Path, stills: Sequence[tuple[np.ndarray, np.ndarray | None]]) -> None:
+    """The stills (annotated BGR frames) side by side, each with its ground-truth instrument boxes in yellow over
+    what the pipeline drew.
 
     A reader then sees at a glance which tips fall inside a labelled working end and which do
-    not (a still missing from disk, a frame ``track`` could not read, is left out).
+    not (the caller leaves out a frame ``track`` could not read: it has no still).
     """
     from scopepilot.render.dataset import mosaic
 
     tiles = []
     for still, boxes in stills:
-        image = cv2.imread(str(still))
-        if image is None:
-            continue
+        image = still.copy()  # the still itself stays as written
         for x0, y0, x1, y1 in ([] if boxes is None else boxes):
             cv2.rectangle(image, (int(round(x0)), int(round(y0))), (int(round(x1)), int(round(y1))), GROUND_TRUTH_BGR, 2)
         tiles.append(image)
@@ -502,29 +502,35 @@ def _write_png(path: Path, image: np.ndarray) -> None:
         tmp.write_bytes(buf.tobytes())
 
 
-def _derive_media(annotated: Path, webm: Path, index: dict[int, int], stills: dict[int, Path], fps: float) -> bool:
+def _derive_media(annotated: Path, webm: Path, index: dict[int, int], stills: dict[int, Path],
+                  fps: float) -> tuple[bool, dict[int, np.ndarray]]:
     """The stills and the WebM copy (VP8, which browsers play; mp4v they do not), in one pass over annotated.mp4.
 
     Returns whether the WebM was written (``False`` where this OpenCV has no VP8 encoder: the
-    page then offers the MP4 alone).
+    page then offers the MP4 alone), and the stills' images by frame index (for the mosaic,
+    without reading the PNGs back).
     """
-    wanted = {index[f]: path for f, path in stills.items() if f in index}
+    by_annotated = {index[f]: f for f in stills if f in index}
+    wanted = {k: stills[f] for k, f in by_annotated.items()}
+    taken: dict[int, np.ndarray] = {}
     cap = cv2.VideoCapture(str(annotated))
     try:
         with _staged(webm) as tmp:
-            written = _copy_frames(cap, tmp, wanted, fps)
+            written = _copy_frames(cap, tmp, wanted, fps, taken)
             if not written:
                 raise _NoWebm
     except _NoWebm:
         warn(f"no {webm.name}: this OpenCV cannot write VP8 WebM; the page links the MP4")
-        return False
+        written = False
     finally:
         cap.release()
-    return True
+    return written, {by_annotated[k]: image for k, image in taken.items()}
 
 
-def _copy_frames(cap: cv2.VideoCapture, webm_tmp: Path, wanted: dict[int, Path], fps: float) -> bool:
-    """Every frame of ``cap`` into a VP8 WebM (when OpenCV can) and frame ``k`` into ``wanted[k]`` as PNG."""
+def _copy_frames(cap: cv2.VideoCapture, webm_tmp: Path, wanted: dict[int, Path], fps: float,
+                 taken: dict[int, np.ndarray]) -> bool:
+    """Every frame of ``cap`` into a VP8 WebM (when OpenCV can) and frame ``k`` into ``wanted[k]`` as PNG (and
+    into ``taken[k]``)."""
     writer = None
     ok, image = cap.read()
     if ok:
@@ -536,6 +542,7 @@ def _copy_frames(cap: cv2.VideoCapture, webm_tmp: Path, wanted: dict[int, Path],
                 writer.write(image)
             if k in wanted:
                 _write_png(wanted[k], image)
+                taken[k] = image
             ok, image = cap.read()
             k += 1
     finally:
