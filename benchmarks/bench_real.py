@@ -3,7 +3,9 @@
 Per model: detector + Algorithm B + fusion per frame (median and p95, ms) on the v08 frames
 of m2cai16 at their own size (706×396), and ``scopepilot track`` end to end (decode →
 perception → command → overlay → MP4 + CSV) in frames per second, on a video of those
-frames at their own size and on the same frames resized to 640×480. The models run in
+frames at their own size and on the same frames resized to 640×480: the rate ``track`` prints
+for its loop (what a camera stream sees), and beside it the rate with the process start-up
+(about a second, a fifth of a 150-frame clip) included. The models run in
 turn, twice, so that a change in the machine's load shows as a spread, not as a ratio.
 v08 is the held-out video: only its speed is measured here, nothing is tuned on it.
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -72,14 +75,19 @@ def _per_frame_ms(model: Path, frames: list[np.ndarray]) -> np.ndarray:
     return np.asarray(ms)
 
 
-def _track_fps(model: Path, video: Path, n: int) -> float:
+def _track_fps(model: Path, video: Path, n: int) -> tuple[float, float]:
+    """``track``'s frames/s including the process start-up, and the rate it prints for its own loop (no start-up)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-c", "from scopepilot.cli import main; main()", "track", str(video), "--model", str(model),
                "--out", str(Path(tmp) / "a.mp4"), "--csv", str(Path(tmp) / "t.csv"), "--hold", "0"]
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, env=env)
-        return n / (time.perf_counter() - t0)
+        done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+        wall = time.perf_counter() - t0
+    loop = re.search(r"= ([0-9.]+) frames/s", done.stdout + done.stderr)
+    if loop is None:
+        raise SystemExit(f"bench_real: track printed no frame rate for {model.name}: {done.stdout[-300:]}")
+    return n / wall, float(loop.group(1))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -94,18 +102,19 @@ def main(argv: list[str] | None = None) -> None:
             ap.error(f"--compare: no such file {p}")
     frames = _frames(args.frames)
     print(f"real frames: {len(frames)} of v08 at {frames[0].shape[1]}x{frames[0].shape[0]}, cpu cores "
-          f"{os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (track fps include the process start-up)")
+          f"{os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (track: the rate it prints for its loop, then the "
+          "rate with the process start-up included)")
     with tempfile.TemporaryDirectory() as tmp:
         own = _video(frames, Path(tmp) / "v08.mp4")
         vga = _video(frames, Path(tmp) / "v08_640x480.mp4", (640, 480))
         for rep in range(args.repeats):
             for name, model in _models(args.compare):
                 ms = _per_frame_ms(model, frames)
-                fps_own = _track_fps(model, own, len(frames))
-                fps_vga = _track_fps(model, vga, len(frames))
+                own_wall, own_loop = _track_fps(model, own, len(frames))
+                vga_wall, vga_loop = _track_fps(model, vga, len(frames))
                 print(f"[{rep + 1}] {name:15s} {model.name:38s} perception median {np.median(ms):6.2f} ms  "
-                      f"p95 {np.percentile(ms, 95):6.2f} ms   track {fps_own:5.1f} frames/s (own size)  "
-                      f"{fps_vga:5.1f} frames/s (640x480)")
+                      f"p95 {np.percentile(ms, 95):6.2f} ms   track {own_loop:5.1f} frames/s (own size)  "
+                      f"{vga_loop:5.1f} frames/s (640x480); with start-up {own_wall:5.1f} / {vga_wall:5.1f}")
 
 
 if __name__ == "__main__":
