@@ -31,7 +31,7 @@ FAST_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-320x416-int8.
 #: and the choice on an x86 CPU without VNNI, where ONNX Runtime's int8 kernels may saturate
 FLOAT_MODEL = Path(__file__).with_name("models") / "scopepilot-nano-384x512-float.onnx"
 #: The detector trained on real laparoscopic frames (m2cai16-tool-locations, ``vision/models/scopepilot-lite0-real.md``):
-#: an ImageNet-pretrained EfficientNet-Lite0 backbone under the nano's head, 192×320 input, int8, classes Grasper,
+#: an ImageNet-pretrained EfficientNet-Lite0 backbone under the nano's head, 256×448 input, int8, classes Grasper,
 #: Bipolar, Hook, Scissors, Clipper, Irrigator. The default of the commands that read real video; its weights carry
 #: the training data's CC BY-NC-SA 4.0 terms (:mod:`scopepilot.vision.licence`). Until the file is installed those
 #: commands fall back to SHIPPED_MODEL.
