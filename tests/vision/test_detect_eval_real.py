@@ -120,6 +120,7 @@ def test_tip_figures_are_those_of_the_track_csv(scored):
     assert p["settings"]["hold_s"] == 0.0 and p["settings"]["conf"] == 0.25
     assert report["nms_iou"] == p["settings"]["iou"] == 0.7  # the file carries none: Ultralytics' default
     assert p["settings"]["algorithm_b"] == AlgorithmBConfig().model_dump(mode="json")  # nor an Algorithm B setting: the seed's
+    assert p["settings"]["score"] == "max"  # nor a box score: the best class's, as Ultralytics
 
 
 def test_tip_figures_count_what_the_labels_say(scored):

@@ -174,3 +174,54 @@ def test_export_reads_a_setting_from_a_yaml_file_and_names_its_flaws(tmp_path):
                           (tmp_path / "none.yaml", "no such file")):
         code, out = _export(tmp_path, "--algorithm-b", str(path))
         assert code == 2 and f"--algorithm-b {path}: {message}" in out and "Traceback" not in out, out
+
+
+# --- the box score the file carries ----------------------------------------------------------------------------
+
+
+def _one_box_split_between_two_classes(n_classes: int):
+    """Raw head output (4 + C, 1): one box whose evidence is split, 0.2 for class 0 and 0.15 for class 1."""
+    raw = np.zeros((4 + n_classes, 1), np.float32)
+    raw[:4, 0] = [100, 100, 50, 40]
+    raw[4, 0], raw[5, 0] = 0.2, 0.15
+    return raw
+
+
+def test_the_any_score_keeps_a_box_whose_classes_share_the_evidence():
+    det = load_detector(SYNTHETIC_MODEL, conf=0.25)
+    assert det.score == "max" and len(det.decode(_one_box_split_between_two_classes(len(det.class_names)),
+                                                 (1.0, 1.0), (0.0, 0.0), (640, 640))) == 0  # 0.2 < 0.25
+    det = load_detector(SYNTHETIC_MODEL, conf=0.25, score="any")
+    (box,) = det.decode(_one_box_split_between_two_classes(len(det.class_names)), (1.0, 1.0), (0.0, 0.0), (640, 640))
+    assert box.confidence == pytest.approx(1 - 0.8 * 0.85, abs=1e-6)  # 0.32: some instrument is there
+    assert box.class_id == 0  # the class reported stays the best one
+
+
+def test_the_any_score_of_a_single_class_is_its_score():
+    det = load_detector(SYNTHETIC_MODEL, conf=0.25, score="any")
+    raw = _two_boxes_of_iou_0_6(len(det.class_names))
+    assert [round(d.confidence, 6) for d in det.decode(raw, (1.0, 1.0), (0.0, 0.0), (640, 640))] == [0.9, 0.8]
+
+
+def test_the_score_the_file_carries_is_the_default_and_a_given_one_wins(carrying_model):
+    from scopepilot.vision.model_settings import detector_score, write_score
+
+    assert load_detector(carrying_model).score == "max" and detector_score(load_detector(carrying_model)) is None
+    write_score(carrying_model, "any")
+    assert load_detector(carrying_model).score == "any" and load_detector(carrying_model, score="max").score == "max"
+    assert load_detector(carrying_model).iou == 0.5  # the other entries stay
+
+
+def test_a_bad_score_is_one_error_naming_where(carrying_model):
+    from scopepilot.vision import ModelLoadError
+    from scopepilot.vision.model_settings import SCORE_KEY, write_metadata_entry, write_score
+
+    with pytest.raises(ValueError, match="onnx detector: the box score must be one of max, any, got 'mean'"):
+        load_detector(carrying_model, score="mean")
+    with pytest.raises(ValueError, match="box score: the box score must be one of max, any"):
+        write_score(carrying_model, "sum")
+    write_metadata_entry(carrying_model, SCORE_KEY, "sum")
+    with pytest.raises(ModelLoadError, match="metadata scopepilot_score: the box score must be one of max, any, got 'sum'"):
+        load_detector(carrying_model)
+    code, out = _export(carrying_model.parent, "--score", "mean")
+    assert code == 2 and "--score: must be max or any, got 'mean'" in out

@@ -118,7 +118,8 @@ def detect_eval(
     if json_out is not None:
         report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
                          pt_iou if model.suffix == ".pt" else det.iou,
-                         None if model.suffix == ".pt" else pipeline.algorithm_b)
+                         None if model.suffix == ".pt" else pipeline.algorithm_b,
+                         None if model.suffix == ".pt" else pipeline.detector.score)
         _write_json(json_out, report)
 
 
@@ -278,7 +279,7 @@ def _check_json(path: Path | None, inputs: list[Path]) -> None:
 
 def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names: list, agnostic_m, excluded: Sequence[str],
             tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
-            nms_iou: float | None, algorithm_b: "AlgorithmBConfig | None") -> dict:
+            nms_iou: float | None, algorithm_b: "AlgorithmBConfig | None", score: str | None) -> dict:
     """Every figure of the run as JSON-ready data (a NaN share as ``null``)."""
     report: dict = {
         "model": str(model), "data": str(data), "split": split, "nms_iou": nms_iou,
@@ -292,7 +293,7 @@ def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names
                                     "recall": agnostic_m.recall, "boxes": agnostic_m.n_labels, "excluded_classes": list(excluded)}
     if tips is not None:
         report["pipeline"] = {**tips.as_dict(), "settings": {
-            "conf": track_conf, "iou": nms_iou, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
+            "conf": track_conf, "iou": nms_iou, "score": score, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
             "perception": perception.model_dump(mode="json"),
             # what ran on the boxes: the --config's setting, else the one the model file carries
             "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json")}}

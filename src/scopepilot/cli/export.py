@@ -21,7 +21,7 @@ console = Console(stderr=True)
 def _report(onnx_path: Path, kind: str = "") -> None:
     """Read the written file back, as `track` and `simulate --vision` will load it, and say what it is."""
     from scopepilot.vision.licence import detector_data_licence
-    from scopepilot.vision.model_settings import detector_nms_iou
+    from scopepilot.vision.model_settings import detector_nms_iou, detector_score
     from scopepilot.vision.onnx_detector import OnnxDetector
 
     det = OnnxDetector(onnx_path)
@@ -30,6 +30,8 @@ def _report(onnx_path: Path, kind: str = "") -> None:
     terms = f", data licence: {licence}" if licence else ""
     carried = detector_nms_iou(det)
     terms += f", NMS IoU {carried:g}" if carried is not None else ""
+    score = detector_score(det)
+    terms += f", box score {score}" if score is not None else ""
     # soft_wrap: one line whatever the terminal width (a long path must not split the size)
     console.print(escape(f"onnx    {onnx_path} ({kind}input {h}x{w}, classes {', '.join(det.class_names)}{terms})"),
                   soft_wrap=True)
@@ -102,6 +104,12 @@ def export(
         help="The NMS IoU threshold the file carries (metadata scopepilot_nms_iou), used by track, stats, run and "
              "detect-eval unless track's or detect-eval's --iou is given; without it they use 0.7. 0.5 for the "
              "real-trained model."),
+    score: Optional[str] = typer.Option(
+        None, "--score", metavar="max|any",
+        help="How the file's boxes are scored (metadata scopepilot_score): 'max', the best class's score "
+             "(Ultralytics'; what a file without the entry gets), or 'any', 1 - prod(1 - p_c), the chance that the "
+             "box holds some instrument, which keeps a jaw whose class the detector cannot decide. 'any' for the "
+             "real-trained model."),
 ) -> None:
     from scopepilot.vision.ultralytics_detector import export_onnx
 
@@ -110,6 +118,8 @@ def export(
     size = parse_imgsz(imgsz)
     licence = _data_licence(data_licence)
     setting = _algorithm_b(algorithm_b)
+    if score is not None and score not in ("max", "any"):
+        fail(f"--score: must be max or any, got {score!r}")
     _check_out(out, [weights])
     try:
         with _written_whole(out) as tmp:
@@ -124,6 +134,10 @@ def export(
                 from scopepilot.vision.model_settings import write_nms_iou
 
                 write_nms_iou(tmp, nms_iou)
+            if score is not None:
+                from scopepilot.vision.model_settings import write_score
+
+                write_score(tmp, score)
     except (ImportError, RuntimeError) as exc:  # torch / ultralytics missing
         fail(f"{exc}; install the training extra: pip install 'scopepilot[train]'")
     _report(out)

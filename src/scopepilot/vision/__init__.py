@@ -47,6 +47,7 @@ def load_detector(
     model_path: str | Path | None = None, conf: float = 0.25, iou: float | None = None, threads: int = 2,
     spin: bool = False,
     agnostic: bool = True,
+    score: str | None = None,
 ) -> OnnxDetector:
     """The ONNX Runtime tip detector.
 
@@ -73,6 +74,9 @@ def load_detector(
         (see :class:`OnnxDetector`).
     agnostic : bool
         Class-agnostic NMS: one box per tip (default); ``False`` = Ultralytics' class-wise NMS.
+    score : {"max", "any"}, optional
+        A box's confidence: the best class's score, or the chance of any instrument; by
+        default the one the file carries, else ``"max"`` (see :class:`OnnxDetector`).
 
     Raises
     ------
@@ -82,7 +86,7 @@ def load_detector(
     from scopepilot.vision.licence import notice_once
 
     detector = OnnxDetector(SHIPPED_MODEL if model_path is None else model_path, conf=conf, iou=iou, threads=threads,
-                            spin=spin, agnostic=agnostic)
+                            spin=spin, agnostic=agnostic, score=score)
     notice_once(detector)
     return detector
 

@@ -13,6 +13,14 @@ detector trained on few real frames scatters near-duplicate boxes along a shaft,
 real-trained file carries a lower one than Ultralytics' 0.7 (metadata key
 ``scopepilot_nms_iou``, written by ``scopepilot export --nms-iou``). An
 :class:`~scopepilot.vision.onnx_detector.OnnxDetector` built without ``iou`` uses it.
+
+So does the box score (metadata key ``scopepilot_score``, ``scopepilot export --score``):
+``"max"``, the best class's score as Ultralytics ranks boxes, or ``"any"``, the chance that
+the box holds some instrument, ``1 − Π_c (1 − p_c)``. The head's class scores are separate
+sigmoids; a detector trained on few real frames that cannot tell a Bipolar from a Grasper
+splits a real jaw's evidence between them, and the best one alone falls under the
+confidence threshold although the box is surely an instrument. The tip pipeline asks only
+"is there an instrument here", so the real-trained file carries ``"any"``.
 """
 
 from __future__ import annotations
@@ -26,6 +34,11 @@ ALGORITHM_B_KEY = "scopepilot_algorithm_b"
 NMS_IOU_KEY = "scopepilot_nms_iou"
 #: the NMS IoU of a file that carries none (Ultralytics' default)
 DEFAULT_NMS_IOU = 0.7
+SCORE_KEY = "scopepilot_score"
+#: how a box is scored from its class scores: the best class's, or P(any instrument)
+SCORES = ("max", "any")
+#: the score of a file that carries none (Ultralytics')
+DEFAULT_SCORE = "max"
 
 #: the named settings ``scopepilot export --algorithm-b`` writes
 PRESETS = {"seed": AlgorithmBConfig, "rendered": AlgorithmBConfig.rendered, "real": AlgorithmBConfig.real}
@@ -78,6 +91,35 @@ def detector_nms_iou(detector: object) -> float | None:
 def write_nms_iou(model_path: str | Path, iou: float) -> None:
     """Store the NMS IoU threshold in an ONNX file's metadata, in place (needs ``onnx``)."""
     write_metadata_entry(model_path, NMS_IOU_KEY, repr(check_nms_iou(iou, "nms iou")))
+
+
+def check_score(value: object, where: str) -> str:
+    """``value`` as a box score name (one of :data:`SCORES`); anything else is a ValueError naming ``where``."""
+    if value not in SCORES:
+        raise ValueError(f"{where}: the box score must be one of {', '.join(SCORES)}, got {value!r}")
+    return str(value)
+
+
+def score_of(metadata: Mapping[str, str]) -> str | None:
+    """The box score stored in a model's metadata, ``None`` when it has none.
+
+    Raises
+    ------
+    ValueError
+        When the stored value is not one of :data:`SCORES`.
+    """
+    raw = metadata.get(SCORE_KEY)
+    return None if raw is None else check_score(raw, f"metadata {SCORE_KEY}")
+
+
+def detector_score(detector: object) -> str | None:
+    """The box score a loaded detector's file carries (other detectors, or a file without one: ``None``)."""
+    return score_of(getattr(detector, "_meta", None) or {})
+
+
+def write_score(model_path: str | Path, score: str) -> None:
+    """Store the box score in an ONNX file's metadata, in place (needs ``onnx``)."""
+    write_metadata_entry(model_path, SCORE_KEY, check_score(score, "box score"))
 
 
 def write_metadata_entry(model_path: str | Path, key: str, value: str) -> None:

@@ -2,8 +2,8 @@
 
 The exported graph takes a letterboxed RGB image ``(1, 3, H, W)`` in [0, 1] and returns
 ``(1, 4 + C, N)``: per candidate the box ``(cx, cy, w, h)`` in letterboxed input pixels
-and C class scores (already sigmoid). Decoding here: best class per candidate,
-confidence threshold, undo the letterbox, clip to the image, then class-wise
+and C class scores (already sigmoid). Decoding here: best class per candidate, its score
+(the best class's, or the chance of any class, ``score``), confidence threshold, undo the letterbox, clip to the image, then class-wise
 non-maximum suppression by OpenCV (``cv2.dnn.NMSBoxes``, class-agnostic by default, or
 ``cv2.dnn.NMSBoxesBatched``, class-wise), in the order Ultralytics uses.
 
@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from scopepilot.vision.detection import Detection, validate_frame
-from scopepilot.vision.model_settings import DEFAULT_NMS_IOU, nms_iou_of
+from scopepilot.vision.model_settings import DEFAULT_NMS_IOU, DEFAULT_SCORE, check_score, nms_iou_of, score_of
 
 
 class ModelLoadError(RuntimeError):
@@ -139,6 +139,12 @@ class OnnxDetector:
         best one (default ``False``: one class per box, what the pipeline acts on). ``True``
         with ``agnostic=False`` is how Ultralytics' validator decodes for mAP, so that a
         box whose two class scores are close still counts for its true class.
+    score : {"max", "any"}, optional
+        A box's confidence when one class is kept per box: ``"max"``, the best class's score
+        (Ultralytics'), or ``"any"``, ``1 − Π_c (1 − p_c)``, the chance that it holds some
+        instrument (the class reported stays the best one). By default the one the file
+        carries (metadata ``scopepilot_score``), else ``"max"``. ``multi_label`` decoding
+        scores each class on its own and ignores it.
     spin : bool
         Let idle ONNX Runtime worker threads busy-wait. Fastest on an otherwise idle CPU
         (8.4 vs 11.6 ms per frame with 2 threads on the 2-core target), but 2–3× slower
@@ -158,9 +164,11 @@ class OnnxDetector:
         spin: bool = False,
         agnostic: bool = True,
         multi_label: bool = False,
+        score: str | None = None,
     ) -> None:
         if not 0.0 <= conf <= 1.0 or not (iou is None or 0.0 < iou <= 1.0):
             raise ValueError(f"onnx detector: need 0 <= conf <= 1 and 0 < iou <= 1, got conf={conf}, iou={iou}")
+        self._given_score = None if score is None else check_score(score, "onnx detector")
         self.model_path = Path(model_path)
         self.conf, self.max_det, self.threads = float(conf), int(max_det), int(threads)
         self._given_iou = None if iou is None else float(iou)
@@ -219,6 +227,11 @@ class OnnxDetector:
         except ValueError as exc:
             raise ModelLoadError(f"model '{p}': {exc}") from None
         self.iou = next(x for x in (self._given_iou, carried, DEFAULT_NMS_IOU) if x is not None)
+        try:
+            carried_score = score_of(self._meta)
+        except ValueError as exc:
+            raise ModelLoadError(f"model '{p}': {exc}") from None
+        self.score = next(x for x in (self._given_score, carried_score, DEFAULT_SCORE) if x is not None)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -254,7 +267,10 @@ class OnnxDetector:
             conf = scores[cls, anchor]
         else:
             cls = scores.argmax(axis=0)
-            conf = scores[cls, np.arange(scores.shape[1])]
+            if self.score == "any":  # float64: 1 - prod(1 - p) of six scores near 1e-3 keeps its digits
+                conf = 1.0 - np.prod(1.0 - scores.astype(np.float64), axis=0)
+            else:
+                conf = scores[cls, np.arange(scores.shape[1])]
             anchor = np.flatnonzero((conf > self.conf) & finite)
             conf, cls = conf[anchor], cls[anchor]
         if anchor.size == 0:
