@@ -225,3 +225,42 @@ def test_a_bad_score_is_one_error_naming_where(carrying_model):
         load_detector(carrying_model)
     code, out = _export(carrying_model.parent, "--score", "mean")
     assert code == 2 and "--score: must be max or any, got 'mean'" in out
+
+
+def test_track_and_detect_eval_refuse_an_unknown_score_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+
+    for argv in (["track", str(tmp_path), "--score", "mean"],
+                 ["detect-eval", "--data", str(tmp_path / "d.yaml"), "--score", "mean"]):
+        res = CliRunner().invoke(app, argv)
+        out = " ".join(res.output.split())
+        assert res.exit_code == 2 and "--score: must be one of max, any, got 'mean'" in out and "Traceback" not in out, out
+
+
+def test_track_runs_the_carried_score_unless_score_is_given(carrying_model, tmp_path):
+    import cv2
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+    from scopepilot.vision.model_settings import write_score
+    from scopepilot.vision.synthetic import render_frame
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(frames / f"f{i}.png"), render_frame(8_200_000 + i, n_instruments=3).image)
+
+    def csv(model, *extra):
+        out = tmp_path / f"{len(list(tmp_path.glob('*.csv')))}.csv"
+        res = CliRunner().invoke(app, ["track", str(frames), "--hold", "0", "--csv", str(out), "--model", str(model),
+                                       "--conf", "0.5", *extra])
+        assert res.exit_code == 0, res.output
+        return out.read_text()
+
+    plain = csv(carrying_model)
+    write_score(carrying_model, "any")
+    carried = csv(carrying_model)
+    assert carried == csv(carrying_model, "--score", "any") and csv(carrying_model, "--score", "max") == plain
+    assert carried != plain  # the synthetic model's three classes share some boxes' evidence

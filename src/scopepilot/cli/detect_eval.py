@@ -72,12 +72,14 @@ def detect_eval(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write every figure, with the numbers of frames and boxes, to this JSON file."),
     track_conf: float = typer.Option(0.25, "--track-conf", min=0.0, max=1.0, help="Detector confidence threshold of the tip figures (track's --conf)."),
     otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
+    score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence in the class-agnostic AP50 and the tip figures (track's --score): 'max' or 'any'; default: the one the model file carries, else 'max'. mAP50 scores each class on its own (unless --single-label or --agnostic)."),
     config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
 ) -> None:
-    from scopepilot.cli.track import resolve_model_option
+    from scopepilot.cli.track import check_score_option, resolve_model_option
     from scopepilot.vision.evaluation import class_names_match, evaluate_class_agnostic, evaluate_detector, split_images
     from scopepilot.vision.tip_metrics import tip_metrics
 
+    check_score_option(score)
     model = resolve_model_option(model, default="rendered")
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
@@ -94,13 +96,14 @@ def detect_eval(
         m, per_class, names = _validate_pt(data, model, imgsz, conf, pt_iou), {}, []
         warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
-        det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label))
+        det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label),
+                             score=score)
         other = class_names_match(det, data)
         if other is not None:
             warn(f"data classes {list(other)} differ from the model's {list(det.class_names)}")
         # one box per object for the class-agnostic figure; --agnostic already decodes that way
-        det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True)
-        pipeline = _track_pipeline(model, track_conf, det.iou, perception)
+        det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True, score=score)
+        pipeline = _track_pipeline(model, track_conf, det.iou, perception, score)
         cols = [TextColumn("[bold]detect-eval {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
         try:
             with Progress(*cols, console=Console(stderr=True)) as progress:
@@ -188,13 +191,14 @@ def _pipeline_settings(config: Path | None, otsu: bool) -> tuple["PerceptionConf
     return perception, tracks
 
 
-def _track_pipeline(model: Path, conf: float, iou: float, perception: "PerceptionConfig") -> "TipPipeline":
+def _track_pipeline(model: Path, conf: float, iou: float, perception: "PerceptionConfig", score: str | None
+                    ) -> "TipPipeline":
     """The pipeline ``track`` runs: its detector (class-agnostic NMS, one class per box) and ``perception``."""
     from scopepilot.cli.track import available_cores
     from scopepilot.vision import ModelLoadError, TipPipeline, load_detector
 
     try:
-        detector = load_detector(model, conf=conf, iou=iou, threads=min(2, available_cores()), agnostic=True)
+        detector = load_detector(model, conf=conf, iou=iou, threads=min(2, available_cores()), agnostic=True, score=score)
     except ModelLoadError as exc:
         fail(f"--model: {exc}")
     return TipPipeline(detector, perception)

@@ -69,6 +69,7 @@ def track(
     threads: Optional[int] = typer.Option(None, "--threads", min=1, show_default="2, or the cores available if fewer",
                                           help="ONNX Runtime intra-op threads; more than the CPU cores available is lowered to that number, with a warning."),
     iou: Optional[float] = typer.Option(None, "--iou", min=0.01, max=1.0, help="NMS IoU threshold; default: the one the model file carries (0.5 for the real-trained model), else 0.7."),
+    score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence: 'max', its best class's score, or 'any', 1 - prod(1 - p_c), the chance that it holds some instrument; default: the one the model file carries ('any' for the real-trained model), else 'max'."),
     class_nms: bool = typer.Option(False, "--class-nms", help="Class-wise NMS (Ultralytics' default) instead of one box per tip."),
     spin: bool = typer.Option(False, "--spin", help="Busy-waiting ONNX Runtime threads: faster on an idle CPU, slower on a shared one."),
 ) -> None:
@@ -79,6 +80,7 @@ def track(
 
     if mode not in ("fused", "tips"):
         fail(f"--mode: must be 'fused' or 'tips', got '{mode}'")
+    check_score_option(score)
     if camera_file is not None and hfov_deg is not None:
         fail("--hfov: give --hfov or --camera, not both (the camera file holds the intrinsics)")
     hfov_deg = 70.0 if hfov_deg is None else hfov_deg
@@ -91,7 +93,8 @@ def track(
     model_path = resolve_model_option(model)
     _check_outputs(input, model_path, config, csv, out, camera_file)
     try:
-        detector = load_detector(model_path, conf=conf, iou=iou, threads=threads, spin=spin, agnostic=not class_nms)
+        detector = load_detector(model_path, conf=conf, iou=iou, threads=threads, spin=spin, agnostic=not class_nms,
+                                 score=score)
         source = open_source(input, fps=fps, max_frames=max_frames)
     except (ModelLoadError, SourceError) as exc:
         fail(str(exc))
@@ -135,6 +138,14 @@ def resolve_model_option(spec: str | None, default: str = "real", option: str = 
     if choice.fallback is not None:
         warn(choice.fallback)
     return choice.path
+
+
+def check_score_option(score: str | None) -> None:
+    """Refuse a ``--score`` that is not a box score name, in one line."""
+    from scopepilot.vision.model_settings import SCORES
+
+    if score is not None and score not in SCORES:
+        fail(f"--score: must be one of {', '.join(SCORES)}, got '{score}'")
 
 
 def _check_numbers(fps: float, hfov_deg: float) -> None:
