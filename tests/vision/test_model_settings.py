@@ -157,7 +157,7 @@ def test_the_shipped_real_files_carry_the_setting_their_card_documents():
     assert setting == AlgorithmBConfig.real().model_copy(update={"keep_conf": 0.6})
     for path in (REAL_MODEL, REAL_FLOAT_MODEL):
         det = load_detector(path)
-        assert TipPipeline(det).algorithm_b == setting and det.iou == 0.5, path
+        assert TipPipeline(det).algorithm_b == setting and det.iou == 0.5 and det.score == "any", path
 
 
 def test_export_reads_a_setting_from_a_yaml_file_and_names_its_flaws(tmp_path):
