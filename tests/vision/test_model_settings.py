@@ -123,23 +123,36 @@ def test_export_refuses_a_nan_threshold(tmp_path):
     assert code == 2 and "Invalid value for '--nms-iou'" in out
 
 
-def test_track_runs_the_carried_threshold_unless_iou_is_given(carrying_model, tmp_path):
+def _rendered_frames(tmp_path, seed: int):
+    """Four rendered frames of three instruments each, as a folder for ``track``."""
     import cv2
-    from typer.testing import CliRunner
 
-    from scopepilot.cli import app
     from scopepilot.vision.synthetic import render_frame
 
     frames = tmp_path / "frames"
     frames.mkdir()
     for i in range(4):
-        cv2.imwrite(str(frames / f"f{i}.png"), render_frame(8_100_000 + i, n_instruments=3).image)
+        cv2.imwrite(str(frames / f"f{i}.png"), render_frame(seed + i, n_instruments=3).image)
+    return frames
+
+
+def _track_csv(frames, model, *extra) -> str:
+    """The CSV ``track --hold 0`` writes for ``frames`` with ``model`` and ``extra`` options."""
+    from typer.testing import CliRunner
+
+    from scopepilot.cli import app
+
+    out = frames.parent / f"{len(list(frames.parent.glob('*.csv')))}.csv"
+    res = CliRunner().invoke(app, ["track", str(frames), "--hold", "0", "--csv", str(out), "--model", str(model), *extra])
+    assert res.exit_code == 0, res.output
+    return out.read_text()
+
+
+def test_track_runs_the_carried_threshold_unless_iou_is_given(carrying_model, tmp_path):
+    frames = _rendered_frames(tmp_path, 8_100_000)
 
     def csv(model, *extra):
-        out = tmp_path / f"{len(list(tmp_path.glob('*.csv')))}.csv"
-        res = CliRunner().invoke(app, ["track", str(frames), "--hold", "0", "--csv", str(out), "--model", str(model), *extra])
-        assert res.exit_code == 0, res.output
-        return out.read_text()
+        return _track_csv(frames, model, *extra)
 
     carried, plain = csv(carrying_model), csv(SYNTHETIC_MODEL)
     assert carried != plain  # these frames hold near-duplicate boxes that 0.7 keeps and 0.5 suppresses
@@ -224,7 +237,7 @@ def test_a_bad_score_is_one_error_naming_where(carrying_model):
     with pytest.raises(ModelLoadError, match="metadata scopepilot_score: the box score must be one of max, any, got 'sum'"):
         load_detector(carrying_model)
     code, out = _export(carrying_model.parent, "--score", "mean")
-    assert code == 2 and "--score: must be max or any, got 'mean'" in out
+    assert code == 2 and "--score: must be one of max, any, got 'mean'" in out
 
 
 def test_track_and_detect_eval_refuse_an_unknown_score_in_one_line(tmp_path):
@@ -240,24 +253,12 @@ def test_track_and_detect_eval_refuse_an_unknown_score_in_one_line(tmp_path):
 
 
 def test_track_runs_the_carried_score_unless_score_is_given(carrying_model, tmp_path):
-    import cv2
-    from typer.testing import CliRunner
-
-    from scopepilot.cli import app
     from scopepilot.vision.model_settings import write_score
-    from scopepilot.vision.synthetic import render_frame
 
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i in range(4):
-        cv2.imwrite(str(frames / f"f{i}.png"), render_frame(8_200_000 + i, n_instruments=3).image)
+    frames = _rendered_frames(tmp_path, 8_200_000)
 
     def csv(model, *extra):
-        out = tmp_path / f"{len(list(tmp_path.glob('*.csv')))}.csv"
-        res = CliRunner().invoke(app, ["track", str(frames), "--hold", "0", "--csv", str(out), "--model", str(model),
-                                       "--conf", "0.5", *extra])
-        assert res.exit_code == 0, res.output
-        return out.read_text()
+        return _track_csv(frames, model, "--conf", "0.5", *extra)
 
     plain = csv(carrying_model)
     write_score(carrying_model, "any")

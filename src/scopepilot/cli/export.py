@@ -12,6 +12,7 @@ from rich.markup import escape
 
 from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail
+from scopepilot.cli.track import check_score_option
 from scopepilot.cli.train import check_out, parse_imgsz
 from scopepilot.vision.licence import M2CAI16_DATA_LICENCE
 
@@ -118,8 +119,7 @@ def export(
     size = parse_imgsz(imgsz)
     licence = _data_licence(data_licence)
     setting = _algorithm_b(algorithm_b)
-    if score is not None and score not in ("max", "any"):
-        fail(f"--score: must be max or any, got {score!r}")
+    check_score_option(score)
     _check_out(out, [weights])
     try:
         with _written_whole(out) as tmp:
