@@ -5,7 +5,7 @@
 # on the training videos v01-v06, plus keep_conf 0.6: a detection of confidence >= 0.6 keeps its
 # tip whatever the glint and min_share tests say (close-up polished Bipolar jaws look like a glint).
 # keep_conf needs the detector's confidences, so it was chosen with the detector's earlier weights
-# (L2, 192x320; the 448-px L5 weights carry it unchanged) on the tuning video v07 (int8, NMS 0.5, conf 0.25) by a rule set before scoring: the highest recall among
+# (L2, 192x320; the 448-px weights shipped since carry it unchanged) on the tuning video v07 (int8, NMS 0.5, conf 0.25) by a rule set before scoring: the highest recall among
 # 0.4, 0.5, 0.6 with false tips <= 0.180 a frame and tip precision >= 0.793.
 #   keep_conf   recall  tip precision  false tips/frame
 #   none        0.628   0.803          0.170
