@@ -253,3 +253,23 @@ def test_ids_select_classes_and_the_config_cannot_hold_tips(scored, tmp_path):
     # merging changes only the fused point; the tips are the CSV's rows either way
     for k in ("tips", "boxes", "boxes_with_tip", "tips_in_box"):
         assert again["pipeline"][k] == report["pipeline"][k]
+
+
+def test_the_tip_figures_run_the_score_given_and_record_it(scored, tmp_path):
+    """``detect-eval --score any`` scores the tips ``track --score any`` writes, and says so in its JSON."""
+    root, data, _, plain, _ = scored
+
+    def tips_of(*score):
+        csv = tmp_path / f"tips{len(score)}.csv"
+        res = runner.invoke(app, ["track", str(root / "images" / "test"), "--hold", "0", "--csv", str(csv), "--conf", "0.5",
+                                  "--model", str(SYNTHETIC_MODEL), *score])
+        assert res.exit_code == 0, res.output
+        return sum(len(tips) for tips, _ in track_csv_frames(csv).values())
+
+    out = tmp_path / "any.json"
+    res = runner.invoke(app, ["detect-eval", "--data", str(data), "--split", "test", "--model", str(SYNTHETIC_MODEL),
+                              "--exclude-classes", "SpecimenBag", "--track-conf", "0.5", "--score", "any", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    p = json.loads(out.read_text())["pipeline"]
+    assert p["settings"]["score"] == "any" and plain["pipeline"]["settings"]["score"] == "max"
+    assert p["tips"] == tips_of("--score", "any") != tips_of()  # the split boxes of this set pass 0.5 only under 'any'

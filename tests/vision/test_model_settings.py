@@ -237,7 +237,7 @@ def test_a_bad_score_is_one_error_naming_where(carrying_model):
     with pytest.raises(ModelLoadError, match="metadata scopepilot_score: the box score must be one of max, any, got 'sum'"):
         load_detector(carrying_model)
     code, out = _export(carrying_model.parent, "--score", "mean")
-    assert code == 2 and "--score: must be one of max, any, got 'mean'" in out
+    assert code == 2 and "--score: must be one of max, any, got 'mean'" in out and "Traceback" not in out
 
 
 def test_track_and_detect_eval_refuse_an_unknown_score_in_one_line(tmp_path):

@@ -72,7 +72,7 @@ def detect_eval(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write every figure, with the numbers of frames and boxes, to this JSON file."),
     track_conf: float = typer.Option(0.25, "--track-conf", min=0.0, max=1.0, help="Detector confidence threshold of the tip figures (track's --conf)."),
     otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
-    score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence in the class-agnostic AP50 and the tip figures (track's --score): 'max' or 'any'; default: the one the model file carries, else 'max'. mAP50 scores each class on its own (unless --single-label or --agnostic)."),
+    score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence in the class-agnostic AP50 and the tip figures (track's --score): 'max' or 'any'; default: the one the model file carries, else 'max'. mAP50 ignores it (each class is scored on its own) unless --single-label or --agnostic."),
     config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
 ) -> None:
     from scopepilot.cli.track import check_score_option, resolve_model_option
