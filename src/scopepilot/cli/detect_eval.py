@@ -92,8 +92,9 @@ def detect_eval(
     _check_json(json_out, [data, model, *([config] if config is not None else [])])
     agnostic_m = tips = None
     if model.suffix == ".pt":
-        pt_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
-        m, per_class, names = _validate_pt(data, model, imgsz, conf, pt_iou), {}, []
+        ran_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
+        ran_algorithm_b = ran_score = None  # nor does it run the tip pipeline
+        m, per_class, names = _validate_pt(data, model, imgsz, conf, ran_iou), {}, []
         warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
         det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label),
@@ -114,15 +115,14 @@ def detect_eval(
         except ValueError as exc:
             fail(str(exc))
         m, per_class, names = res.as_dict(), res.class_map50, list(det.class_names)
+        ran_iou, ran_algorithm_b, ran_score = det.iou, pipeline.algorithm_b, pipeline.detector.score
     _print_detection(f"{model.name} on {data} ({split})", m, per_class, names)
     if agnostic_m is not None and tips is not None:
         _print_agnostic(agnostic_m, excluded)
         _print_tips(tips)
     if json_out is not None:
         report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
-                         pt_iou if model.suffix == ".pt" else det.iou,
-                         None if model.suffix == ".pt" else pipeline.algorithm_b,
-                         None if model.suffix == ".pt" else pipeline.detector.score)
+                         ran_iou, ran_algorithm_b, ran_score)
         _write_json(json_out, report)
 
 

@@ -222,15 +222,11 @@ class OnnxDetector:
             raise ModelLoadError(f"model '{p}': {n_classes} class channels but {len(names)} class names")
         self._names = names
         self._meta = dict(meta)
-        try:  # the caller's threshold, else the file's own, else Ultralytics' default
-            carried = nms_iou_of(self._meta)
+        try:  # each setting: the caller's, else the file's own, else Ultralytics' default
+            carried_iou, carried_score = nms_iou_of(self._meta), score_of(self._meta)
         except ValueError as exc:
             raise ModelLoadError(f"model '{p}': {exc}") from None
-        self.iou = next(x for x in (self._given_iou, carried, DEFAULT_NMS_IOU) if x is not None)
-        try:
-            carried_score = score_of(self._meta)
-        except ValueError as exc:
-            raise ModelLoadError(f"model '{p}': {exc}") from None
+        self.iou = next(x for x in (self._given_iou, carried_iou, DEFAULT_NMS_IOU) if x is not None)
         self.score = next(x for x in (self._given_score, carried_score, DEFAULT_SCORE) if x is not None)
 
     def __getstate__(self) -> dict[str, Any]:
