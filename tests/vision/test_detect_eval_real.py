@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 from track_csv_rows import track_csv_frames
 from scopepilot.cli import app
 from scopepilot.vision import SYNTHETIC_MODEL, AlgorithmBConfig, Detection, OnnxDetector
+from scopepilot.vision.bootstrap import TIP_FIGURES
 from scopepilot.vision.evaluation import evaluate_class_agnostic, evaluate_detector
 from scopepilot.vision.synthetic import render_frame
 
@@ -273,3 +274,67 @@ def test_the_tip_figures_run_the_score_given_and_record_it(scored, tmp_path):
     p = json.loads(out.read_text())["pipeline"]
     assert p["settings"]["score"] == "any" and plain["pipeline"]["settings"]["score"] == "max"
     assert p["tips"] == tips_of("--score", "any") != tips_of()  # the split boxes of this set pass 0.5 only under 'any'
+
+
+def _figures(report: dict) -> dict[str, float]:
+    """The figures that get intervals, read from a detect-eval JSON."""
+    return {"mAP50": report["detection"]["mAP50"], "class_agnostic_AP50": report["class_agnostic"]["AP50"],
+            **{k: report["pipeline"][k] for k in TIP_FIGURES}}
+
+
+def test_intervals_surround_every_figure(scored, tmp_path):
+    root, data, _, report, output = scored
+    # 7 frames, 10-frame blocks: one block is the whole split, so each interval is its figure
+    assert report["intervals"]["resamples"] == 1000 and report["intervals"]["block_frames"] == 10
+    for k, v in _figures(report).items():
+        assert report["intervals"][k] == [pytest.approx(v), pytest.approx(v)], k
+    assert "95% intervals (moving-block bootstrap, 1000 resamples of 10-frame blocks" in " ".join(output.split())
+    out = tmp_path / "single.json"
+    res = runner.invoke(app, ["detect-eval", "--data", str(data), "--split", "test", "--model", str(SYNTHETIC_MODEL),
+                              "--exclude-classes", "SpecimenBag", "--block-frames", "1", "--intervals", "300", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    single = json.loads(out.read_text())
+    assert _figures(single) == _figures(report)  # the figures do not depend on the resampling
+    lo, hi = single["intervals"]["instrument_recall"]
+    assert lo < report["pipeline"]["instrument_recall"] < hi  # frames resampled one by one: a real spread
+    res = runner.invoke(app, ["detect-eval", "--data", str(data), "--split", "test", "--model", str(SYNTHETIC_MODEL),
+                              "--intervals", "0", "--json", str(out)])
+    assert res.exit_code == 0 and json.loads(out.read_text())["intervals"] is None and "intervals (" not in res.output
+
+
+def test_against_scores_both_models_on_the_same_frames(scored, tmp_path):
+    root, data, _, report, _ = scored
+    common = ["detect-eval", "--data", str(data), "--split", "test", "--exclude-classes", "SpecimenBag", "--block-frames", "1",
+              "--intervals", "300"]
+    res = runner.invoke(app, [*common, "--model", str(SYNTHETIC_MODEL), "--against", "rendered", "--json", str(tmp_path / "vs.json")])
+    assert res.exit_code == 0, res.output
+    vs = json.loads((tmp_path / "vs.json").read_text())
+    res = runner.invoke(app, [*common, "--model", "rendered", "--json", str(tmp_path / "rendered.json")])
+    assert res.exit_code == 0, res.output
+    alone, mine = _figures(json.loads((tmp_path / "rendered.json").read_text())), _figures(vs)
+    other = vs["against"]
+    assert Path(other["model"]).name == "scopepilot-nano.onnx"
+    assert other["figures"] == pytest.approx(alone)  # the other model scored as it is scored alone
+    assert mine == pytest.approx(_figures(report))
+    for k in mine:
+        assert other["difference"][k] == pytest.approx(mine[k] - alone[k]), k
+        lo, hi = other["difference_intervals"][k]
+        assert lo <= other["difference"][k] + 1e-9 and other["difference"][k] <= hi + 1e-9, k
+    # a model against itself: no difference, in any resample
+    res = runner.invoke(app, [*common, "--model", str(SYNTHETIC_MODEL), "--against", str(SYNTHETIC_MODEL), "--json",
+                              str(tmp_path / "self.json")])
+    assert res.exit_code == 0, res.output
+    same = json.loads((tmp_path / "self.json").read_text())["against"]
+    assert all(v == 0 for v in same["difference"].values())
+    assert all(same["difference_intervals"][k] == [0, 0] for k in mine)
+    assert "against scopepilot-nano-synthetic.onnx, the same 7 frames" in " ".join(res.output.split())
+
+
+def test_against_needs_two_onnx_files(scored, tmp_path):
+    _, data, _, _, _ = scored
+    pt = tmp_path / "w.pt"
+    pt.write_bytes(b"not a checkpoint")
+    for against, message in ((str(pt), "--against: both models must be .onnx files"),
+                             (str(tmp_path / "none.onnx"), "--against: model file")):
+        res = runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against", against])
+        assert res.exit_code != 0 and message in res.output and "Traceback" not in res.output, res.output

@@ -4,13 +4,18 @@ Besides the per-class figures, an ONNX model is scored class-agnostically (every
 class one class) and through the pipeline ``scopepilot track --hold 0`` runs, frame by frame:
 its tips and fused tracking point against the instrument boxes
 (:mod:`scopepilot.vision.tip_metrics`), the figures that decide whether the robot follows
-the instruments on real frames, where there are boxes but no tip points.
+the instruments on real frames, where there are boxes but no tip points. Each figure gets a
+bootstrap interval over the frames (:mod:`scopepilot.vision.bootstrap`), and ``--against``
+sets a second model beside the first on the same frames, with paired intervals of the
+differences.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
 
@@ -26,6 +31,8 @@ from scopepilot.cli.track import read_yaml_mapping
 
 if TYPE_CHECKING:
     from scopepilot.vision.algorithm_b import AlgorithmBConfig
+    from scopepilot.vision import OnnxDetector
+    from scopepilot.vision.bootstrap import EvalFrames, EvalIntervals, Interval
     from scopepilot.vision.pipeline import PerceptionConfig, TipPipeline
     from scopepilot.vision.tip_metrics import FrameTips, TipMetrics
     from scopepilot.vision.tip_tracks import TipTracks
@@ -52,7 +59,9 @@ FOLDER_FPS = 30.0
         "recall (boxes holding a tip, one tip per box, nearest box centre first), tip precision (tips "
         "inside an instrument box, edges included), false tips per frame, frames with instruments but no "
         "tip, and how often the fused point is nearer the instruments' centre than the image centre is. "
-        "--json writes every figure with the counts."
+        "Each of these gets a 95 % interval from a moving-block bootstrap over the frames (--intervals, "
+        "--block-frames); --against scores a second .onnx model on the same frames and gives the paired "
+        "interval of each difference. --json writes every figure with the counts."
     ),
 )
 def detect_eval(
@@ -74,10 +83,14 @@ def detect_eval(
     otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
     score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence in the class-agnostic AP50 and the tip figures (track's --score): 'max' or 'any'; default: the one the model file carries, else 'max'. mAP50 ignores it (each class is scored on its own) unless --single-label or --agnostic."),
     config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
+    intervals: int = typer.Option(1000, "--intervals", min=0, help="Resamples of the moving-block bootstrap over the frames (in file order) that puts a 95 % interval around mAP50, the class-agnostic AP50 and each tip figure: how far a figure could move on another stretch of the same video, not on another video. 0: none."),
+    against: Optional[str] = typer.Option(None, "--against", metavar="real|rendered|synthetic|PATH", help="A second .onnx detector scored on the same frames with the same settings (each with its own file's NMS IoU and box score unless given): every figure of both, their difference, and the difference's paired 95 % interval (the same resamples for both, so what the two share cancels)."),
+    block_frames: int = typer.Option(10, "--block-frames", min=1, help="Consecutive frames per bootstrap block: neighbouring frames are near-copies, so they are resampled together (10 = 10 s at m2cai16's 1 frame/s)."),
 ) -> None:
     from scopepilot.cli.track import check_score_option, resolve_model_option
-    from scopepilot.vision.evaluation import class_names_match, evaluate_class_agnostic, evaluate_detector, split_images
-    from scopepilot.vision.tip_metrics import tip_metrics
+    from scopepilot.vision.bootstrap import difference_intervals, eval_intervals
+    from scopepilot.vision.evaluation import metrics_of_frames
+    from scopepilot.vision.tip_metrics import summed
 
     check_score_option(score)
     model = resolve_model_option(model, default="rendered")
@@ -89,40 +102,50 @@ def detect_eval(
     data_names = _data_names(data)
     excluded = _excluded_names(exclude_classes, data_names)
     perception, tracks = _pipeline_settings(config, otsu)
-    _check_json(json_out, [data, model, *([config] if config is not None else [])])
-    agnostic_m = tips = None
+    _check_json(json_out, [data, model, *([config] if config is not None else []), *([against] if against is not None else [])])
+    if against is not None:
+        against = resolve_model_option(against, default="rendered")
+        if model.suffix != ".onnx" or against.suffix != ".onnx":
+            fail("--against: both models must be .onnx files (scopepilot export): the comparison runs the tip pipeline on both")
+        if not against.is_file():
+            fail(f"--against: model file '{against}' not found")
+    agnostic_m = tips = spread = gap = other = None
     if model.suffix == ".pt":
         ran_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
         ran_algorithm_b = ran_score = None  # nor does it run the tip pipeline
         m, per_class, names = _validate_pt(data, model, imgsz, conf, ran_iou), {}, []
         warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
     else:
-        det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label),
-                             score=score)
-        other = class_names_match(det, data)
-        if other is not None:
-            warn(f"data classes {list(other)} differ from the model's {list(det.class_names)}")
-        # one box per object for the class-agnostic figure; --agnostic already decodes that way
-        det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True, score=score)
-        pipeline = _track_pipeline(model, track_conf, det.iou, perception, score)
+        score_run = partial(_score_onnx, data=data, split=split, conf=conf, iou=iou, agnostic=agnostic,
+                            single_label=single_label, score=score, track_conf=track_conf, perception=perception,
+                            tracks=tracks, data_names=data_names, excluded=excluded)
         cols = [TextColumn("[bold]detect-eval {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
-        try:
-            with Progress(*cols, console=Console(stderr=True)) as progress:
-                res = evaluate_detector(det, data, split, on_image=_progress(progress, "mAP"))
-                agnostic_m = evaluate_class_agnostic(det_agnostic, data, split, excluded, on_image=_progress(progress, "agnostic"))
-                tips = tip_metrics(pipeline_frames(split_images(data, split), pipeline, tracks, data_names, excluded,
-                                                   on_image=_progress(progress, "tips")))
-        except ValueError as exc:
-            fail(str(exc))
-        m, per_class, names = res.as_dict(), res.class_map50, list(det.class_names)
-        ran_iou, ran_algorithm_b, ran_score = det.iou, pipeline.algorithm_b, pipeline.detector.score
+        with Progress(*cols, console=Console(stderr=True)) as progress:
+            run = score_run(model, progress=progress)
+            other = score_run(against, progress=progress, label="against ") if against is not None else None
+            if intervals:
+                task = progress.add_task("intervals", total=None)
+                spread = eval_intervals(run.frames, intervals, block_frames)
+                if other is not None:
+                    gap = difference_intervals(run.frames, other.frames, intervals, block_frames)
+                progress.update(task, completed=1, total=1)
+        res, agnostic_m, tips = metrics_of_frames(run.frames.matches), metrics_of_frames(run.frames.agnostic), summed(run.frames.counts)
+        m, per_class, names = res.as_dict(), res.class_map50, list(run.detector.class_names)
+        ran_iou, ran_algorithm_b, ran_score = run.detector.iou, run.pipeline.algorithm_b, run.pipeline.detector.score
     _print_detection(f"{model.name} on {data} ({split})", m, per_class, names)
     if agnostic_m is not None and tips is not None:
         _print_agnostic(agnostic_m, excluded)
         _print_tips(tips)
+    if spread is not None:
+        _print_intervals(spread)
+    if other is not None:
+        _print_against(model, run.frames, against, other.frames, gap)
     if json_out is not None:
         report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
                          ran_iou, ran_algorithm_b, ran_score)
+        report["intervals"] = None if spread is None else spread.as_dict()
+        if other is not None:
+            report["against"] = _against_report(against, run.frames, other.frames, other, gap)
         _write_json(json_out, report)
 
 
@@ -267,6 +290,85 @@ def _print_tips(t: "TipMetrics") -> None:
     console.print(escape(f"frames with instruments and no tip on any: {t.frames_with_instruments_no_tip_on_instrument}/"
                          f"{t.frames_with_instruments} ({_fmt(t.frames_with_instruments_no_tip_on_instrument_share)})"),
                   soft_wrap=True)
+
+
+@dataclass(frozen=True)
+class OnnxRun:
+    """One .onnx model scored on a split: its detector, tip pipeline and per-frame results."""
+
+    detector: "OnnxDetector"
+    pipeline: "TipPipeline"
+    frames: "EvalFrames"
+
+
+def _score_onnx(model: Path, *, data: Path, split: str, conf: float, iou: float | None, agnostic: bool, single_label: bool,
+                score: str | None, track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
+                data_names: Sequence[str], excluded: Sequence[str], progress: Progress, label: str = "") -> OnnxRun:
+    """Score ``model`` three ways over the same frames: class by class, class-agnostically, and by its tips."""
+    from scopepilot.vision.bootstrap import EvalFrames
+    from scopepilot.vision.evaluation import class_agnostic_matches, class_names_match, detector_matches, split_images
+    from scopepilot.vision.tip_metrics import count_frame
+
+    det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label), score=score)
+    names = class_names_match(det, data)
+    if names is not None:
+        warn(f"data classes {list(names)} differ from {model.name}'s {list(det.class_names)}")
+    # one box per object for the class-agnostic figure; --agnostic already decodes that way
+    det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True, score=score)
+    pipeline = _track_pipeline(model, track_conf, det.iou, perception, score)
+    try:
+        matches = detector_matches(det, data, split, on_image=_progress(progress, label + "mAP"))
+        agnostic_matches = class_agnostic_matches(det_agnostic, data, split, excluded, on_image=_progress(progress, label + "agnostic"))
+        counts = [count_frame(f) for f in pipeline_frames(split_images(data, split), pipeline, tracks, data_names, excluded,
+                                                           on_image=_progress(progress, label + "tips"))]
+    except ValueError as exc:
+        fail(str(exc))
+    return OnnxRun(det, pipeline, EvalFrames(matches, agnostic_matches, counts))
+
+
+#: how the console names each figure of :data:`scopepilot.vision.bootstrap.FIGURES`
+FIGURE_LABELS = {"mAP50": "mAP50", "class_agnostic_AP50": "class-agnostic AP50", "instrument_recall": "instrument recall",
+                 "tip_precision": "tip precision", "false_tips_per_frame": "false tips / frame",
+                 "frames_with_instruments_no_tip_share": "instruments, no tip", "fused_nearer_share": "fused point nearer"}
+
+
+def _iv(x: "Interval", signed: bool = False) -> str:
+    f = "{:+.3f}" if signed else "{:.3f}"
+    return "–" if math.isnan(x.low) else f"{f.format(x.low)} … {f.format(x.high)}"
+
+
+def _print_intervals(s: "EvalIntervals") -> None:
+    level = next(iter(s.intervals.values())).level
+    console.print(escape(
+        f"{level:.0%} intervals (moving-block bootstrap, {s.resamples} resamples of {s.block_frames}-frame blocks; the spread "
+        "within this split, not between videos): " + ", ".join(f"{FIGURE_LABELS[k]} {_iv(v)}" for k, v in s.intervals.items())),
+        soft_wrap=True)
+
+
+def _print_against(model: Path, mine: "EvalFrames", against: Path, theirs: "EvalFrames", gap: "EvalIntervals | None") -> None:
+    """Both models' figures side by side, with the paired interval of their difference."""
+    from scopepilot.vision.bootstrap import figures
+
+    a, b = figures(mine), figures(theirs)
+    table = Table(title=escape(f"{model.name} against {against.name}, the same {len(mine)} frames"))
+    for col in ("figure", model.name, against.name, "difference", "95 % interval" if gap is None else
+                f"{next(iter(gap.intervals.values())).level:.0%} interval (paired)"):
+        table.add_column(escape(col), justify="left" if col == "figure" else "right")
+    for k, label in FIGURE_LABELS.items():
+        table.add_row(label, _fmt(a[k]), _fmt(b[k]), "–" if math.isnan(a[k] - b[k]) else f"{a[k] - b[k]:+.3f}",
+                      "not drawn (--intervals 0)" if gap is None else _iv(gap[k], signed=True))
+    console.print(table)
+
+
+def _against_report(against: Path, mine: "EvalFrames", theirs: "EvalFrames", other: OnnxRun,
+                    gap: "EvalIntervals | None") -> dict:
+    from scopepilot.vision.bootstrap import figures
+
+    a, b = figures(mine), figures(theirs)
+    return {"model": str(against), "nms_iou": other.detector.iou, "score": other.pipeline.detector.score,
+            "figures": {k: None if math.isnan(v) else v for k, v in b.items()},
+            "difference": {k: None if math.isnan(a[k] - b[k]) else a[k] - b[k] for k in a},
+            "difference_intervals": None if gap is None else gap.as_dict()}
 
 
 def _check_json(path: Path | None, inputs: list[Path]) -> None:

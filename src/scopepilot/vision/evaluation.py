@@ -86,7 +86,11 @@ def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:
 
 def metrics_from_matches(tp: np.ndarray, conf: np.ndarray, pred_cls: np.ndarray, gt_cls: np.ndarray,
                          n_images: int = 0) -> DetectionMetrics:
-    """Precision, recall, mAP50 and mAP50-95 from per-detection TP flags."""
+    """Precision, recall, mAP50 and mAP50-95 from per-detection TP flags.
+
+    ``tp`` is ``(N, 10)`` for the IoU thresholds 0.5:0.95, or ``(N, 1)`` for IoU 0.5 alone
+    (then mAP50-95 is mAP50).
+    """
     order = np.argsort(-conf, kind="stable")
     tp, conf, pred_cls = tp[order], conf[order], pred_cls[order]
     classes = np.unique(gt_cls)
@@ -96,7 +100,7 @@ def metrics_from_matches(tp: np.ndarray, conf: np.ndarray, pred_cls: np.ndarray,
         sel = pred_cls == c
         n_gt = int(np.sum(gt_cls == c))
         if not np.any(sel):
-            aps.append(np.zeros(len(IOU_THRESHOLDS)))
+            aps.append(np.zeros(tp.shape[1]))
             p_curves.append(np.zeros_like(grid))
             r_curves.append(np.zeros_like(grid))
             continue
@@ -104,7 +108,7 @@ def metrics_from_matches(tp: np.ndarray, conf: np.ndarray, pred_cls: np.ndarray,
         cfp = np.cumsum(~tp[sel], axis=0)
         rec = ctp / (n_gt + 1e-16)
         prec = ctp / (ctp + cfp)
-        aps.append(np.array([average_precision(rec[:, j], prec[:, j]) for j in range(len(IOU_THRESHOLDS))]))
+        aps.append(np.array([average_precision(rec[:, j], prec[:, j]) for j in range(tp.shape[1])]))
         # P and R as functions of the confidence threshold (at IoU 0.5), for the max-F1 point
         cs = -conf[sel]
         r_curves.append(np.interp(-grid, cs, rec[:, 0], left=0))
@@ -184,21 +188,73 @@ def _detected_images(detector: Detector, files: Sequence[Path], on_image: Callab
             on_image(n + 1, len(files))
 
 
+@dataclass(frozen=True)
+class FrameMatches:
+    """One image's detections matched to its ground truth: the unit the metrics sum over.
+
+    Keeping the images apart lets :mod:`scopepilot.vision.bootstrap` resample them.
+    """
+
+    #: ``(N, 10)`` true-positive flags of the detections at the IoU thresholds 0.5:0.95
+    tp: np.ndarray
+    #: ``(N,)`` the detections' confidences and classes
+    conf: np.ndarray
+    pred_cls: np.ndarray
+    #: ``(M,)`` the classes of the image's ground-truth boxes
+    gt_cls: np.ndarray
+
+
+def metrics_of_frames(frames: Sequence[FrameMatches]) -> DetectionMetrics:
+    """Precision, recall, mAP50 and mAP50-95 over ``frames``, as one pool of detections."""
+    if not frames:
+        return DetectionMetrics(0.0, 0.0, 0.0, 0.0, 0, 0)
+    return metrics_from_matches(np.concatenate([f.tp for f in frames]), np.concatenate([f.conf for f in frames]),
+                                np.concatenate([f.pred_cls for f in frames]), np.concatenate([f.gt_cls for f in frames]),
+                                len(frames))
+
+
+def detector_matches(detector: Detector, data_yaml: str | Path, split: str = "val",
+                     on_image: Callable[[int, int], None] | None = None, max_images: int | None = None
+                     ) -> list[FrameMatches]:
+    """Each image of a split with ``detector``'s detections matched class by class (file order)."""
+    files = split_images(Path(data_yaml), split)[:max_images]
+    return [FrameMatches(_match(pb, pc, pf, gt, gt_c), pf, pc, gt_c)
+            for gt_c, gt, pb, pc, pf in _detected_images(detector, files, on_image)]
+
+
 def evaluate_detector(detector: Detector, data_yaml: str | Path, split: str = "val",
                       on_image: Callable[[int, int], None] | None = None, max_images: int | None = None) -> DetectionMetrics:
     """Run ``detector`` over a split of a YOLO data set and score it.
 
     The detector's own confidence threshold applies; use a low one (e.g. 0.001) for mAP.
     """
+    return metrics_of_frames(detector_matches(detector, data_yaml, split, on_image, max_images))
+
+
+def class_agnostic_matches(detector: Detector, data_yaml: str | Path, split: str = "val",
+                           exclude_classes: Collection[str] = (), on_image: Callable[[int, int], None] | None = None,
+                           max_images: int | None = None) -> list[FrameMatches]:
+    """Each image of a split with every class but ``exclude_classes`` made class 0, then matched.
+
+    See :func:`evaluate_class_agnostic` for the definition.
+    """
     files = split_images(Path(data_yaml), split)[:max_images]
-    tps, confs, pcls, gcls = [], [], [], []
+    excluded = {name.casefold() for name in exclude_classes}
+    data_names = data_class_names(data_yaml)
+    model_names = list(detector.class_names)
+
+    def kept(ids: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        # an id without a name (names shorter than the ids used) is kept: it is no excluded class
+        return np.array([not (i < len(names) and names[i].casefold() in excluded) for i in ids], bool).reshape(-1)
+
+    out = []
     for gt_c, gt, pb, pc, pf in _detected_images(detector, files, on_image):
-        tps.append(_match(pb, pc, pf, gt, gt_c))
-        confs.append(pf)
-        pcls.append(pc)
-        gcls.append(gt_c)
-    return metrics_from_matches(np.concatenate(tps), np.concatenate(confs), np.concatenate(pcls),
-                                np.concatenate(gcls), len(files))
+        gt = gt[kept(gt_c, data_names)]
+        keep = kept(pc, model_names)
+        pb, pf = pb[keep], pf[keep]
+        zeros = np.zeros(len(pb), int)
+        out.append(FrameMatches(_match(pb, zeros, pf, gt, np.zeros(len(gt), int)), pf, zeros, np.zeros(len(gt), int)))
+    return out
 
 
 def evaluate_class_agnostic(detector: Detector, data_yaml: str | Path, split: str = "val",
@@ -216,26 +272,7 @@ def evaluate_class_agnostic(detector: Detector, data_yaml: str | Path, split: st
     on an instrument, and all but one would be false positives here. The result's only
     class is 0; ``class_map50`` is ``{0: map50}``.
     """
-    files = split_images(Path(data_yaml), split)[:max_images]
-    excluded = {name.casefold() for name in exclude_classes}
-    data_names = data_class_names(data_yaml)
-    model_names = list(detector.class_names)
-
-    def kept(ids: np.ndarray, names: Sequence[str]) -> np.ndarray:
-        # an id without a name (names shorter than the ids used) is kept: it is no excluded class
-        return np.array([not (i < len(names) and names[i].casefold() in excluded) for i in ids], bool).reshape(-1)
-
-    tps, confs, n_gt = [], [], 0
-    for gt_c, gt, pb, pc, pf in _detected_images(detector, files, on_image):
-        gt = gt[kept(gt_c, data_names)]
-        keep = kept(pc, model_names)
-        pb, pf = pb[keep], pf[keep]
-        zeros = np.zeros(len(pb), int)
-        tps.append(_match(pb, zeros, pf, gt, np.zeros(len(gt), int)))
-        confs.append(pf)
-        n_gt += len(gt)
-    conf = np.concatenate(confs)
-    return metrics_from_matches(np.concatenate(tps), conf, np.zeros(len(conf), int), np.zeros(n_gt, int), len(files))
+    return metrics_of_frames(class_agnostic_matches(detector, data_yaml, split, exclude_classes, on_image, max_images))
 
 
 def data_class_names(data_yaml: str | Path) -> list[str]:

@@ -242,9 +242,14 @@ def add_frame(total: TipMetrics, c: FrameCounts) -> TipMetrics:
     )
 
 
+def summed(counts: Iterable[FrameCounts]) -> TipMetrics:
+    """The pipeline figures of frames already counted (:func:`count_frame`)."""
+    total = TipMetrics()
+    for c in counts:
+        total = add_frame(total, c)
+    return total
+
+
 def tip_metrics(frames: Iterable[FrameTips]) -> TipMetrics:
     """The pipeline figures over ``frames`` (see the module docstring)."""
-    total = TipMetrics()
-    for frame in frames:
-        total = add_frame(total, count_frame(frame))
-    return total
+    return summed(count_frame(frame) for frame in frames)
