@@ -338,3 +338,13 @@ def test_against_needs_two_onnx_files(scored, tmp_path):
                              (str(tmp_path / "none.onnx"), "--against: model file")):
         res = runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against", against])
         assert res.exit_code != 0 and message in res.output and "Traceback" not in res.output, res.output
+
+
+def test_json_over_the_against_model_is_refused_before_the_work(scored, tmp_path):
+    _, data, _, _, _ = scored
+    other = tmp_path / "other.onnx"
+    other.write_bytes(SYNTHETIC_MODEL.read_bytes())
+    res = runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against", str(other),
+                              "--json", str(other)])
+    assert res.exit_code != 0 and "--json" in res.output and "Traceback" not in res.output, res.output
+    assert other.read_bytes() == SYNTHETIC_MODEL.read_bytes()  # the input is untouched

@@ -83,8 +83,8 @@ def detect_eval(
     otsu: bool = typer.Option(False, "--otsu", help="Tip figures with Algorithm B's Otsu threshold (track's --otsu)."),
     score: Optional[str] = typer.Option(None, "--score", metavar="max|any", help="A box's confidence in the class-agnostic AP50 and the tip figures (track's --score): 'max' or 'any'; default: the one the model file carries, else 'max'. mAP50 ignores it (each class is scored on its own) unless --single-label or --agnostic."),
     config: Optional[Path] = typer.Option(None, "--config", help="track's --config YAML: its perception and tracks sections set the pipeline of the tip figures; tracks.hold_s is 0 whatever it says."),
-    intervals: int = typer.Option(1000, "--intervals", min=0, help="Resamples of the moving-block bootstrap over the frames (in file order) that puts a 95 % interval around mAP50, the class-agnostic AP50 and each tip figure: how far a figure could move on another stretch of the same video, not on another video. 0: none."),
     against: Optional[str] = typer.Option(None, "--against", metavar="real|rendered|synthetic|PATH", help="A second .onnx detector scored on the same frames with the same settings (each with its own file's NMS IoU and box score unless given): every figure of both, their difference, and the difference's paired 95 % interval (the same resamples for both, so what the two share cancels)."),
+    intervals: int = typer.Option(1000, "--intervals", min=0, help="Resamples of the moving-block bootstrap over the frames (in file order) that puts a 95 % interval around mAP50, the class-agnostic AP50 and each tip figure: how far a figure could move on another stretch of the same video, not on another video. 0: none."),
     block_frames: int = typer.Option(10, "--block-frames", min=1, help="Consecutive frames per bootstrap block: neighbouring frames are near-copies, so they are resampled together (10 = 10 s at m2cai16's 1 frame/s)."),
 ) -> None:
     from scopepilot.cli.track import check_score_option, resolve_model_option
@@ -102,13 +102,13 @@ def detect_eval(
     data_names = _data_names(data)
     excluded = _excluded_names(exclude_classes, data_names)
     perception, tracks = _pipeline_settings(config, otsu)
-    _check_json(json_out, [data, model, *([config] if config is not None else []), *([against] if against is not None else [])])
     if against is not None:
         against = resolve_model_option(against, default="rendered")
         if model.suffix != ".onnx" or against.suffix != ".onnx":
             fail("--against: both models must be .onnx files (scopepilot export): the comparison runs the tip pipeline on both")
         if not against.is_file():
             fail(f"--against: model file '{against}' not found")
+    _check_json(json_out, [data, model, *([config] if config is not None else []), *([against] if against is not None else [])])
     agnostic_m = tips = spread = gap = other = None
     if model.suffix == ".pt":
         ran_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
