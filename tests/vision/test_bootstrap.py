@@ -55,19 +55,29 @@ def test_nan_resamples_are_left_out_and_bad_settings_are_one_line():
         resample_indices(10, 0)
 
 
+BOX = np.array([[10.0, 10.0, 50.0, 50.0]])
+FALSE_BOX = np.array([[200.0, 200.0, 240.0, 240.0]])
+
+
+def _matched(pred: np.ndarray, gt: np.ndarray, rng: np.random.Generator) -> FrameMatches:
+    conf = rng.uniform(0.3, 0.9, len(pred))
+    cls = np.zeros(len(pred), int)
+    return FrameMatches(_match(pred, cls, conf, gt, np.zeros(len(gt), int)), conf, cls, np.zeros(len(gt), int))
+
+
 def _frames(hit_boxes: np.ndarray, seed: int = 0) -> EvalFrames:
-    """Frames of one box each: the detector finds frame i's box where ``hit_boxes[i]``, and one false box every frame."""
+    """Frames of one box each: the detector finds frame i's box where ``hit_boxes[i]``, and one false box every frame.
+
+    Class-agnostically it finds every box (a box it names wrongly is still found), so the two APs differ.
+    """
     rng = np.random.default_rng(seed)
-    box = np.array([[10.0, 10.0, 50.0, 50.0]])
-    matches, counts = [], []
+    matches, agnostic, counts = [], [], []
     for hit in hit_boxes:
-        pred = np.array([[10.0, 10.0, 50.0, 50.0], [200, 200, 240, 240]]) if hit else np.array([[200.0, 200, 240, 240]])
-        conf = rng.uniform(0.3, 0.9, len(pred))
-        cls = np.zeros(len(pred), int)
-        matches.append(FrameMatches(_match(pred, cls, conf, box, np.zeros(1, int)), conf, cls, np.zeros(1, int)))
-        counts.append(FrameCounts(boxes=1, tips=len(pred), boxes_with_tip=int(hit), tips_in_box=int(hit),
+        matches.append(_matched(np.vstack([BOX, FALSE_BOX]) if hit else FALSE_BOX, BOX, rng))
+        agnostic.append(_matched(np.vstack([BOX, FALSE_BOX]), BOX, rng))
+        counts.append(FrameCounts(boxes=1, tips=2 if hit else 1, boxes_with_tip=int(hit), tips_in_box=int(hit),
                                   fused_compared=True, fused_nearer=bool(hit)))
-    return EvalFrames(matches, matches, counts)
+    return EvalFrames(matches, agnostic, counts)
 
 
 def test_figures_are_those_of_the_whole_split():
@@ -75,6 +85,8 @@ def test_figures_are_those_of_the_whole_split():
     frames = _frames(hits)
     f, tips = figures(frames), summed(frames.counts)
     assert f["mAP50"] == pytest.approx(metrics_of_frames(frames.matches).map50)
+    assert f["class_agnostic_AP50"] == pytest.approx(metrics_of_frames(frames.agnostic).map50)
+    assert f["class_agnostic_AP50"] > f["mAP50"] + 0.1  # the agnostic matches are scored, not the class-wise ones
     assert f["instrument_recall"] == pytest.approx(hits.mean()) == tips.instrument_recall
     assert f["false_tips_per_frame"] == pytest.approx(1.0)  # the false box of every frame
     iv = eval_intervals(frames, resamples=300)
@@ -99,7 +111,21 @@ def test_paired_difference_is_narrower_than_either_interval():
     assert diff.high - diff.low < (own.high - own.low) / 2  # ...that A's own interval, 0.06 either side, would hide
     assert diff.low <= 6 / 120 <= diff.high
     same = difference_intervals(a, a, resamples=100)
-    assert all(same[k].as_list() in ([0.0, 0.0], [None, None]) for k in FIGURES)
+    assert all(same[k].as_list() == [0.0, 0.0] for k in FIGURES)
+
+
+def test_a_resample_without_a_box_has_no_ap():
+    # frame 0 holds a box that is found, frame 1 nothing at all; of the resamples of single
+    # frames, those of frame 1 alone have nothing to find: no AP, rather than an AP of 0
+    rng = np.random.default_rng(0)
+    found = _matched(BOX, BOX, rng)
+    empty = FrameMatches(np.zeros((0, 10), bool), np.zeros(0), np.zeros(0, int), np.zeros(0, int))
+    counts = [FrameCounts(1, 1, 1, 1, True, True), FrameCounts(0, 0, 0, 0, False, False)]
+    frames = EvalFrames([found, empty], [found, empty], counts)
+    iv = eval_intervals(frames, resamples=200, block=1)
+    assert iv["mAP50"].as_list() == [pytest.approx(0.995, abs=1e-3)] * 2
+    assert iv["instrument_recall"].as_list() == [1.0, 1.0]  # also undefined, and also left out, there
+    assert figures(EvalFrames([empty], [empty], counts[1:]))["mAP50"] != figures(frames)["mAP50"]  # NaN: nothing to score
 
 
 def test_frames_must_agree():

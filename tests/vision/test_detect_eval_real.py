@@ -330,21 +330,34 @@ def test_against_scores_both_models_on_the_same_frames(scored, tmp_path):
     assert "against scopepilot-nano-synthetic.onnx, the same 7 frames" in " ".join(res.output.split())
 
 
-def test_against_needs_two_onnx_files(scored, tmp_path):
+def _one_line_error(res, needle: str) -> None:
+    """Exit 2 with one ``error:`` line on stderr holding ``needle``, before any figure is printed.
+
+    The set's SpecimenBag class gives a warning line that the synthetic model lacks it; that one may stand beside.
+    """
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and not ln.startswith(("detect-eval ", "warning: data classes"))]
+    assert res.exit_code == 2 and isinstance(res.exception, SystemExit), res.output
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], res.stderr
+    assert "mAP50" not in res.stdout
+
+
+def test_against_needs_two_onnx_files_that_load(scored, tmp_path):
     _, data, _, _, _ = scored
     pt = tmp_path / "w.pt"
     pt.write_bytes(b"not a checkpoint")
+    broken = tmp_path / "broken.onnx"
+    broken.write_bytes(b"not a model")
     for against, message in ((str(pt), "--against: both models must be .onnx files"),
-                             (str(tmp_path / "none.onnx"), "--against: model file")):
-        res = runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against", against])
-        assert res.exit_code != 0 and message in res.output and "Traceback" not in res.output, res.output
+                             (str(tmp_path / "none.onnx"), "--against: model file"),
+                             (str(broken), "--against: ")):  # named as --against, and before the first model is scored
+        _one_line_error(runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL),
+                                            "--against", against]), message)
 
 
 def test_json_over_the_against_model_is_refused_before_the_work(scored, tmp_path):
     _, data, _, _, _ = scored
     other = tmp_path / "other.onnx"
     other.write_bytes(SYNTHETIC_MODEL.read_bytes())
-    res = runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against", str(other),
-                              "--json", str(other)])
-    assert res.exit_code != 0 and "--json" in res.output and "Traceback" not in res.output, res.output
+    _one_line_error(runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against",
+                                        str(other), "--json", str(other)]), "--json")
     assert other.read_bytes() == SYNTHETIC_MODEL.read_bytes()  # the input is untouched

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
@@ -88,7 +88,7 @@ def detect_eval(
     block_frames: int = typer.Option(10, "--block-frames", min=1, help="Consecutive frames per bootstrap block: neighbouring frames are near-copies, so they are resampled together (10 = 10 s at m2cai16's 1 frame/s)."),
 ) -> None:
     from scopepilot.cli.track import check_score_option, resolve_model_option
-    from scopepilot.vision.bootstrap import difference_intervals, eval_intervals
+    from scopepilot.vision.bootstrap import eval_intervals, paired_intervals
     from scopepilot.vision.evaluation import metrics_of_frames
     from scopepilot.vision.tip_metrics import summed
 
@@ -103,31 +103,35 @@ def detect_eval(
     excluded = _excluded_names(exclude_classes, data_names)
     perception, tracks = _pipeline_settings(config, otsu)
     if against is not None:
-        against = resolve_model_option(against, default="rendered")
-        if model.suffix != ".onnx" or against.suffix != ".onnx":
-            fail("--against: both models must be .onnx files (scopepilot export): the comparison runs the tip pipeline on both")
+        against = resolve_model_option(against, default="rendered", option="--against")
         if not against.is_file():
             fail(f"--against: model file '{against}' not found")
+        if model.suffix.lower() != ".onnx" or against.suffix.lower() != ".onnx":
+            fail("--against: both models must be .onnx files (scopepilot export): the comparison runs the tip pipeline on both")
     _check_json(json_out, [data, model, *([config] if config is not None else []), *([against] if against is not None else [])])
     agnostic_m = tips = spread = gap = other = None
     if model.suffix == ".pt":
         ran_iou = 0.7 if iou is None else iou  # Ultralytics' validator: a .pt carries no NMS setting
         ran_algorithm_b = ran_score = None  # nor does it run the tip pipeline
         m, per_class, names = _validate_pt(data, model, imgsz, conf, ran_iou), {}, []
-        warn("the class-agnostic AP50 and the tip figures need an .onnx model (scopepilot export)")
+        warn("the class-agnostic AP50, the tip figures and their intervals need an .onnx model (scopepilot export)")
     else:
-        score_run = partial(_score_onnx, data=data, split=split, conf=conf, iou=iou, agnostic=agnostic,
-                            single_label=single_label, score=score, track_conf=track_conf, perception=perception,
-                            tracks=tracks, data_names=data_names, excluded=excluded)
+        load = partial(_load_onnx, data=data, conf=conf, iou=iou, agnostic=agnostic, single_label=single_label, score=score,
+                       track_conf=track_conf, perception=perception)
+        run = load(model, "--model")
+        other = load(against, "--against") if against is not None else None  # a bad file fails before the work
+        score_run = partial(_scored, data=data, split=split, tracks=tracks, data_names=data_names, excluded=excluded)
         cols = [TextColumn("[bold]detect-eval {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
         with Progress(*cols, console=Console(stderr=True)) as progress:
-            run = score_run(model, progress=progress)
-            other = score_run(against, progress=progress, label="against ") if against is not None else None
+            run = score_run(run, progress=progress)
+            if other is not None:
+                other = score_run(other, progress=progress, label="against ")
             if intervals:
                 task = progress.add_task("intervals", total=None)
-                spread = eval_intervals(run.frames, intervals, block_frames)
-                if other is not None:
-                    gap = difference_intervals(run.frames, other.frames, intervals, block_frames)
+                if other is None:
+                    spread = eval_intervals(run.frames, intervals, block_frames)
+                else:
+                    spread, gap = paired_intervals(run.frames, other.frames, intervals, block_frames)
                 progress.update(task, completed=1, total=1)
         res, agnostic_m, tips = metrics_of_frames(run.frames.matches), metrics_of_frames(run.frames.agnostic), summed(run.frames.counts)
         m, per_class, names = res.as_dict(), res.class_map50, list(run.detector.class_names)
@@ -149,14 +153,14 @@ def detect_eval(
         _write_json(json_out, report)
 
 
-def _onnx_detector(model: Path, **options):
-    """The ONNX detector of the mAP figures; a model that does not load is one ``--model`` line."""
+def _onnx_detector(model: Path, option: str = "--model", **options):
+    """The ONNX detector of the mAP figures; a model that does not load is one line naming ``option``."""
     from scopepilot.vision import ModelLoadError, OnnxDetector
 
     try:
         return OnnxDetector(model, **options)
     except ModelLoadError as exc:
-        fail(f"--model: {exc}")
+        fail(f"{option}: {exc}")
 
 
 def _print_detection(title: str, m: dict[str, float], per_class: dict[int, float], names: list[str]) -> None:
@@ -214,8 +218,8 @@ def _pipeline_settings(config: Path | None, otsu: bool) -> tuple["PerceptionConf
     return perception, tracks
 
 
-def _track_pipeline(model: Path, conf: float, iou: float, perception: "PerceptionConfig", score: str | None
-                    ) -> "TipPipeline":
+def _track_pipeline(model: Path, conf: float, iou: float, perception: "PerceptionConfig", score: str | None,
+                    option: str = "--model") -> "TipPipeline":
     """The pipeline ``track`` runs: its detector (class-agnostic NMS, one class per box) and ``perception``."""
     from scopepilot.cli.track import available_cores
     from scopepilot.vision import ModelLoadError, TipPipeline, load_detector
@@ -223,7 +227,7 @@ def _track_pipeline(model: Path, conf: float, iou: float, perception: "Perceptio
     try:
         detector = load_detector(model, conf=conf, iou=iou, threads=min(2, available_cores()), agnostic=True, score=score)
     except ModelLoadError as exc:
-        fail(f"--model: {exc}")
+        fail(f"{option}: {exc}")
     return TipPipeline(detector, perception)
 
 
@@ -294,36 +298,45 @@ def _print_tips(t: "TipMetrics") -> None:
 
 @dataclass(frozen=True)
 class OnnxRun:
-    """One .onnx model scored on a split: its detector, tip pipeline and per-frame results."""
+    """One .onnx model loaded three ways (validator decoding, class-agnostic, the tip pipeline); then its results."""
 
+    model: Path
     detector: "OnnxDetector"
+    agnostic: "OnnxDetector"
     pipeline: "TipPipeline"
-    frames: "EvalFrames"
+    frames: "EvalFrames | None" = None
 
 
-def _score_onnx(model: Path, *, data: Path, split: str, conf: float, iou: float | None, agnostic: bool, single_label: bool,
-                score: str | None, track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
-                data_names: Sequence[str], excluded: Sequence[str], progress: Progress, label: str = "") -> OnnxRun:
-    """Score ``model`` three ways over the same frames: class by class, class-agnostically, and by its tips."""
-    from scopepilot.vision.bootstrap import EvalFrames
-    from scopepilot.vision.evaluation import class_agnostic_matches, class_names_match, detector_matches, split_images
-    from scopepilot.vision.tip_metrics import count_frame
+def _load_onnx(model: Path, option: str, *, data: Path, conf: float, iou: float | None, agnostic: bool, single_label: bool,
+               score: str | None, track_conf: float, perception: "PerceptionConfig") -> OnnxRun:
+    """``model`` loaded for the three scorings; a file that does not load is one line naming ``option``."""
+    from scopepilot.vision.evaluation import class_names_match
 
-    det = _onnx_detector(model, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label), score=score)
+    det = _onnx_detector(model, option, conf=conf, iou=iou, agnostic=agnostic, multi_label=not (agnostic or single_label),
+                         score=score)
     names = class_names_match(det, data)
     if names is not None:
         warn(f"data classes {list(names)} differ from {model.name}'s {list(det.class_names)}")
     # one box per object for the class-agnostic figure; --agnostic already decodes that way
-    det_agnostic = det if agnostic else _onnx_detector(model, conf=conf, iou=iou, agnostic=True, score=score)
-    pipeline = _track_pipeline(model, track_conf, det.iou, perception, score)
+    det_agnostic = det if agnostic else _onnx_detector(model, option, conf=conf, iou=iou, agnostic=True, score=score)
+    return OnnxRun(model, det, det_agnostic, _track_pipeline(model, track_conf, det.iou, perception, score, option))
+
+
+def _scored(run: OnnxRun, *, data: Path, split: str, tracks: "TipTracks", data_names: Sequence[str],
+            excluded: Sequence[str], progress: Progress, label: str = "") -> OnnxRun:
+    """``run`` scored three ways over the same frames: class by class, class-agnostically, and by its tips."""
+    from scopepilot.vision.bootstrap import EvalFrames
+    from scopepilot.vision.evaluation import class_agnostic_matches, detector_matches, split_images
+    from scopepilot.vision.tip_metrics import count_frame
+
     try:
-        matches = detector_matches(det, data, split, on_image=_progress(progress, label + "mAP"))
-        agnostic_matches = class_agnostic_matches(det_agnostic, data, split, excluded, on_image=_progress(progress, label + "agnostic"))
-        counts = [count_frame(f) for f in pipeline_frames(split_images(data, split), pipeline, tracks, data_names, excluded,
+        matches = detector_matches(run.detector, data, split, on_image=_progress(progress, label + "mAP"))
+        agnostic = class_agnostic_matches(run.agnostic, data, split, excluded, on_image=_progress(progress, label + "agnostic"))
+        counts = [count_frame(f) for f in pipeline_frames(split_images(data, split), run.pipeline, tracks, data_names, excluded,
                                                            on_image=_progress(progress, label + "tips"))]
     except ValueError as exc:
         fail(str(exc))
-    return OnnxRun(det, pipeline, EvalFrames(matches, agnostic_matches, counts))
+    return replace(run, frames=EvalFrames(matches, agnostic, counts))
 
 
 #: how the console names each figure of :data:`scopepilot.vision.bootstrap.FIGURES`
@@ -365,7 +378,9 @@ def _against_report(against: Path, mine: "EvalFrames", theirs: "EvalFrames", oth
     from scopepilot.vision.bootstrap import figures
 
     a, b = figures(mine), figures(theirs)
+    algorithm_b = other.pipeline.algorithm_b
     return {"model": str(against), "nms_iou": other.detector.iou, "score": other.pipeline.detector.score,
+            "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json"),
             "figures": {k: None if math.isnan(v) else v for k, v in b.items()},
             "difference": {k: None if math.isnan(a[k] - b[k]) else a[k] - b[k] for k in a},
             "difference_intervals": None if gap is None else gap.as_dict()}

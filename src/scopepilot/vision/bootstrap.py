@@ -10,8 +10,10 @@ near-copies as 30 pieces of evidence and give intervals far too narrow. The **mo
 bootstrap** (Künsch, *Ann. Statist.* 17, 1989) resamples runs of ``block`` consecutive
 frames instead: each resample is ``ceil(n / block)`` blocks whose first frames are drawn
 uniformly from ``0 … n − block``, cut to ``n`` frames. The interval is the percentile
-interval of the figure over the resamples (NaN resamples, e.g. one without a box, are
-left out).
+interval of the figure over the resamples. A resample where a figure is undefined (no box
+for the recall or for mAP50, no tip for the precision) is left out of that figure's
+interval. mAP50 is the mean over the classes that have a box in the resample, as it is on
+any split, so a rare class (m2cai16's Hook) enters some resamples and not others.
 
 What it does not measure: the difference between videos. v07 and v08 differ by 0.1–0.2 in
 recall for the same weights, far more than either interval is wide; a figure on one video
@@ -150,9 +152,15 @@ class _Figures:
 
     def __call__(self, idx: np.ndarray) -> np.ndarray:
         tips = TipMetrics(**dict(zip(self.names, map(int, self.table[idx].sum(axis=0)))))
-        return np.array([metrics_of_frames([self.at50[i] for i in idx]).map50,
-                         metrics_of_frames([self.agnostic50[i] for i in idx]).map50,
+        return np.array([_ap50([self.at50[i] for i in idx]), _ap50([self.agnostic50[i] for i in idx]),
                          *(getattr(tips, name) for name in TIP_FIGURES)], float)
+
+
+def _ap50(frames: Sequence[FrameMatches]) -> float:
+    """mAP50 of ``frames``, NaN without a ground-truth box (where the metrics give 0: nothing to find is no miss)."""
+    if not any(len(f.gt_cls) for f in frames):
+        return math.nan
+    return metrics_of_frames(frames).map50
 
 
 @dataclass(frozen=True)
@@ -186,29 +194,38 @@ def _intervals(values: np.ndarray, resamples: int, block: int, level: float) -> 
     return EvalIntervals({name: percentile_interval(values[:, j], level) for j, name in enumerate(FIGURES)}, resamples, block)
 
 
+def _values(figures: _Figures, resamples: list[np.ndarray]) -> np.ndarray:
+    return np.array([figures(idx) for idx in resamples], float).reshape(-1, len(FIGURES))
+
+
 def eval_intervals(frames: EvalFrames, resamples: int = RESAMPLES, block: int = BLOCK_FRAMES, level: float = LEVEL,
                    seed: int = SEED) -> EvalIntervals:
     """The interval of each figure of ``frames``, every figure over the same resamples."""
     percentile_interval([], level)  # a bad level fails before the work
-    figures = _Figures(frames)
-    values = np.array([figures(idx) for idx in resample_indices(len(frames), resamples, block, seed)]).reshape(-1, len(FIGURES))
+    values = _values(_Figures(frames), resample_indices(len(frames), resamples, block, seed))
     return _intervals(values, resamples, block, level)
 
 
-def difference_intervals(frames: EvalFrames, other: EvalFrames, resamples: int = RESAMPLES, block: int = BLOCK_FRAMES,
-                         level: float = LEVEL, seed: int = SEED) -> EvalIntervals:
-    """The interval of each figure's difference, ``frames`` − ``other``, two models on the same frames.
+def paired_intervals(frames: EvalFrames, other: EvalFrames, resamples: int = RESAMPLES, block: int = BLOCK_FRAMES,
+                     level: float = LEVEL, seed: int = SEED) -> tuple[EvalIntervals, EvalIntervals]:
+    """``frames``' own intervals, and those of each figure's difference ``frames`` − ``other``.
 
-    Paired: each resample draws the same frames for both models, so what the two share (a
-    hard stretch of video that both miss) cancels, and the interval is far narrower than
-    either model's own. An interval that excludes 0 is a difference that another stretch of
-    this video would, at ``level``, not reverse.
+    Two models scored on the same frames. Paired: each resample draws the same frames for
+    both, so what the two share (a hard stretch of video that both miss) cancels, and the
+    interval of the difference is then narrower than either model's own, usually by far.
+    An interval that excludes 0 is a difference that another stretch of this video would,
+    at ``level``, not reverse.
     """
     if len(frames) != len(other):
         raise ValueError(f"bootstrap: the two models were scored on {len(frames)} and {len(other)} frames; "
                          "a paired difference needs the same frames")
     percentile_interval([], level)
-    mine, theirs = _Figures(frames), _Figures(other)
-    values = np.array([mine(idx) - theirs(idx) for idx in resample_indices(len(frames), resamples, block, seed)]
-                      ).reshape(-1, len(FIGURES))
-    return _intervals(values, resamples, block, level)
+    drawn = resample_indices(len(frames), resamples, block, seed)
+    mine = _values(_Figures(frames), drawn)
+    return _intervals(mine, resamples, block, level), _intervals(mine - _values(_Figures(other), drawn), resamples, block, level)
+
+
+def difference_intervals(frames: EvalFrames, other: EvalFrames, resamples: int = RESAMPLES, block: int = BLOCK_FRAMES,
+                         level: float = LEVEL, seed: int = SEED) -> EvalIntervals:
+    """The intervals of each figure's difference ``frames`` − ``other`` (:func:`paired_intervals`)."""
+    return paired_intervals(frames, other, resamples, block, level, seed)[1]
