@@ -12,8 +12,6 @@ differences.
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -21,23 +19,20 @@ from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
+from scopepilot.cli import detect_eval_report as view
 from scopepilot.cli.app import app
 from scopepilot.cli.errors import fail, warn
 from scopepilot.cli.track import read_yaml_mapping
 
 if TYPE_CHECKING:
-    from scopepilot.vision.algorithm_b import AlgorithmBConfig
     from scopepilot.vision import OnnxDetector
-    from scopepilot.vision.bootstrap import EvalFrames, EvalIntervals, Interval
+    from scopepilot.vision.bootstrap import EvalFrames
     from scopepilot.vision.pipeline import PerceptionConfig, TipPipeline
-    from scopepilot.vision.tip_metrics import FrameTips, TipMetrics
+    from scopepilot.vision.tip_metrics import FrameTips
     from scopepilot.vision.tip_tracks import TipTracks
 
-console = Console()
 
 #: frame times of a folder as ``track`` gives them (its --fps default, frames/s); with --hold 0 no
 #: tip is held, so the rate changes nothing, but the tracks are fed as ``track`` feeds them
@@ -136,21 +131,21 @@ def detect_eval(
         res, agnostic_m, tips = metrics_of_frames(run.frames.matches), metrics_of_frames(run.frames.agnostic), summed(run.frames.counts)
         m, per_class, names = res.as_dict(), res.class_map50, list(run.detector.class_names)
         ran_iou, ran_algorithm_b, ran_score = run.detector.iou, run.pipeline.algorithm_b, run.pipeline.detector.score
-    _print_detection(f"{model.name} on {data} ({split})", m, per_class, names)
+    view.print_detection(f"{model.name} on {data} ({split})", m, per_class, names)
     if agnostic_m is not None and tips is not None:
-        _print_agnostic(agnostic_m, excluded)
-        _print_tips(tips)
+        view.print_agnostic(agnostic_m, excluded)
+        view.print_tips(tips)
     if spread is not None:
-        _print_intervals(spread)
+        view.print_intervals(spread)
     if other is not None:
-        _print_against(model, run.frames, against, other.frames, gap)
+        view.print_against(model, run.frames, against, other.frames, gap)
     if json_out is not None:
-        report = _report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
-                         ran_iou, ran_algorithm_b, ran_score)
-        report["intervals"] = None if spread is None else spread.as_dict()
+        doc = view.report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
+                          ran_iou, ran_algorithm_b, ran_score)
+        doc["intervals"] = None if spread is None else spread.as_dict()
         if other is not None:
-            report["against"] = _against_report(against, run.frames, other.frames, other, gap)
-        _write_json(json_out, report)
+            doc["against"] = view.against_report(against, run.frames, other.frames, other, gap)
+        view.write_json(json_out, doc)
 
 
 def _onnx_detector(model: Path, option: str = "--model", **options):
@@ -161,18 +156,6 @@ def _onnx_detector(model: Path, option: str = "--model", **options):
         return OnnxDetector(model, **options)
     except ModelLoadError as exc:
         fail(f"{option}: {exc}")
-
-
-def _print_detection(title: str, m: dict[str, float], per_class: dict[int, float], names: list[str]) -> None:
-    """The per-class detection figures, as before the tip figures existed."""
-    table = Table(title=escape(title))  # a title is markup
-    for k in ("precision", "recall", "mAP50", "mAP50-95"):
-        table.add_column(k, justify="right")
-    table.add_row(*(f"{m[k]:.3f}" for k in ("precision", "recall", "mAP50", "mAP50-95")))
-    console.print(table)
-    if per_class:  # where the mean hides a weak class
-        console.print(escape("mAP50 by class: " + ", ".join(
-            f"{names[c] if c < len(names) else c} {ap:.3f}" for c, ap in sorted(per_class.items()))), soft_wrap=True)
 
 
 def _progress(progress: Progress, what: str) -> Callable[[int, int], None]:
@@ -270,32 +253,6 @@ def pipeline_frames(files: Sequence[Path], pipeline: "TipPipeline", tracks: "Tip
             on_image(n + 1, len(files))
 
 
-def _fmt(x: float) -> str:
-    return "–" if math.isnan(x) else f"{x:.3f}"
-
-
-def _print_agnostic(m, excluded: Sequence[str]) -> None:
-    note = f"; excluded: {', '.join(excluded)}" if excluded else ""
-    console.print(escape(f"class-agnostic AP50 {m.map50:.3f} (AP50-95 {m.map50_95:.3f}, P {m.precision:.3f}, "
-                         f"R {m.recall:.3f}; {m.n_labels} instrument boxes, every class one{note})"), soft_wrap=True)
-
-
-def _print_tips(t: "TipMetrics") -> None:
-    """The pipeline figures, each over what it counts (the counts row)."""
-    table = Table(title=escape(f"tips of `track --hold 0`: {t.frames} frames, {t.boxes} instrument boxes, {t.tips} tips"))
-    for k in ("instrument recall", "tip precision", "false tips / frame", "instruments, no tip", "fused point nearer"):
-        table.add_column(k, justify="right")
-    table.add_row(_fmt(t.instrument_recall), _fmt(t.tip_precision), _fmt(t.false_tips_per_frame),
-                  _fmt(t.frames_with_instruments_no_tip_share), _fmt(t.fused_nearer_share))
-    table.add_row(f"{t.boxes_with_tip}/{t.boxes}", f"{t.tips_in_box}/{t.tips}", f"{t.false_tips}/{t.frames}",
-                  f"{t.frames_with_instruments_no_tip}/{t.frames_with_instruments}",
-                  f"{t.frames_fused_nearer}/{t.frames_fused_compared}")
-    console.print(table)
-    console.print(escape(f"frames with instruments and no tip on any: {t.frames_with_instruments_no_tip_on_instrument}/"
-                         f"{t.frames_with_instruments} ({_fmt(t.frames_with_instruments_no_tip_on_instrument_share)})"),
-                  soft_wrap=True)
-
-
 @dataclass(frozen=True)
 class OnnxRun:
     """One .onnx model loaded three ways (validator decoding, class-agnostic, the tip pipeline); then its results."""
@@ -339,53 +296,6 @@ def _scored(run: OnnxRun, *, data: Path, split: str, tracks: "TipTracks", data_n
     return replace(run, frames=EvalFrames(matches, agnostic, counts))
 
 
-#: how the console names each figure of :data:`scopepilot.vision.bootstrap.FIGURES`
-FIGURE_LABELS = {"mAP50": "mAP50", "class_agnostic_AP50": "class-agnostic AP50", "instrument_recall": "instrument recall",
-                 "tip_precision": "tip precision", "false_tips_per_frame": "false tips / frame",
-                 "frames_with_instruments_no_tip_share": "instruments, no tip", "fused_nearer_share": "fused point nearer"}
-
-
-def _iv(x: "Interval", signed: bool = False) -> str:
-    f = "{:+.3f}" if signed else "{:.3f}"
-    return "–" if math.isnan(x.low) else f"{f.format(x.low)} … {f.format(x.high)}"
-
-
-def _print_intervals(s: "EvalIntervals") -> None:
-    level = next(iter(s.intervals.values())).level
-    console.print(escape(
-        f"{level:.0%} intervals (moving-block bootstrap, {s.resamples} resamples of {s.block_frames}-frame blocks; the spread "
-        "within this split, not between videos): " + ", ".join(f"{FIGURE_LABELS[k]} {_iv(v)}" for k, v in s.intervals.items())),
-        soft_wrap=True)
-
-
-def _print_against(model: Path, mine: "EvalFrames", against: Path, theirs: "EvalFrames", gap: "EvalIntervals | None") -> None:
-    """Both models' figures side by side, with the paired interval of their difference."""
-    from scopepilot.vision.bootstrap import figures
-
-    a, b = figures(mine), figures(theirs)
-    table = Table(title=escape(f"{model.name} against {against.name}, the same {len(mine)} frames"))
-    for col in ("figure", model.name, against.name, "difference", "95 % interval" if gap is None else
-                f"{next(iter(gap.intervals.values())).level:.0%} interval (paired)"):
-        table.add_column(escape(col), justify="left" if col == "figure" else "right")
-    for k, label in FIGURE_LABELS.items():
-        table.add_row(label, _fmt(a[k]), _fmt(b[k]), "–" if math.isnan(a[k] - b[k]) else f"{a[k] - b[k]:+.3f}",
-                      "not drawn (--intervals 0)" if gap is None else _iv(gap[k], signed=True))
-    console.print(table)
-
-
-def _against_report(against: Path, mine: "EvalFrames", theirs: "EvalFrames", other: OnnxRun,
-                    gap: "EvalIntervals | None") -> dict:
-    from scopepilot.vision.bootstrap import figures
-
-    a, b = figures(mine), figures(theirs)
-    algorithm_b = other.pipeline.algorithm_b
-    return {"model": str(against), "nms_iou": other.detector.iou, "score": other.pipeline.detector.score,
-            "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json"),
-            "figures": {k: None if math.isnan(v) else v for k, v in b.items()},
-            "difference": {k: None if math.isnan(a[k] - b[k]) else a[k] - b[k] for k in a},
-            "difference_intervals": None if gap is None else gap.as_dict()}
-
-
 def _check_json(path: Path | None, inputs: list[Path]) -> None:
     """Refuse, before any work, a --json path that is an input, a folder or unwritable."""
     from scopepilot.outputs import OutputError, check_output_file
@@ -396,39 +306,6 @@ def _check_json(path: Path | None, inputs: list[Path]) -> None:
         check_output_file(path, "--json", inputs=inputs)
     except OutputError as exc:
         fail(str(exc))
-
-
-def _report(model: Path, data: Path, split: str, m: dict, per_class: dict, names: list, agnostic_m, excluded: Sequence[str],
-            tips: "TipMetrics | None", track_conf: float, perception: "PerceptionConfig", tracks: "TipTracks",
-            nms_iou: float | None, algorithm_b: "AlgorithmBConfig | None", score: str | None) -> dict:
-    """Every figure of the run as JSON-ready data (a NaN share as ``null``)."""
-    report: dict = {
-        "model": str(model), "data": str(data), "split": split, "nms_iou": nms_iou,
-        "frames": tips.frames if tips is not None else None,
-        "boxes": agnostic_m.n_labels if agnostic_m is not None else None,
-        "detection": {**m, "mAP50_by_class": {str(names[c] if c < len(names) else c): ap for c, ap in sorted(per_class.items())}},
-        "class_agnostic": None, "pipeline": None,
-    }
-    if agnostic_m is not None:
-        report["class_agnostic"] = {"AP50": agnostic_m.map50, "AP50-95": agnostic_m.map50_95, "precision": agnostic_m.precision,
-                                    "recall": agnostic_m.recall, "boxes": agnostic_m.n_labels, "excluded_classes": list(excluded)}
-    if tips is not None:
-        report["pipeline"] = {**tips.as_dict(), "settings": {
-            "conf": track_conf, "iou": nms_iou, "score": score, "hold_s": tracks.config.hold_s, "merge_px": tracks.config.merge_px,
-            "perception": perception.model_dump(mode="json"),
-            # what ran on the boxes: the --config's setting, else the one the model file carries
-            "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json")}}
-    return report
-
-
-def _write_json(path: Path, report: dict) -> None:
-    from scopepilot.outputs import atomic_write_text
-
-    try:
-        atomic_write_text(path, json.dumps(report, indent=2, allow_nan=False) + "\n")  # whole or not at all
-    except OSError as exc:
-        fail(f"--json: {path} could not be written ({exc.strerror or exc})", code=1)
-    console.print(escape(f"→ {path}"), soft_wrap=True)
 
 
 def _validate_pt(data: Path, model: Path, imgsz: int, conf: float, iou: float) -> dict[str, float]:
