@@ -361,3 +361,9 @@ def test_json_over_the_against_model_is_refused_before_the_work(scored, tmp_path
     _one_line_error(runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--against",
                                         str(other), "--json", str(other)]), "--json")
     assert other.read_bytes() == SYNTHETIC_MODEL.read_bytes()  # the input is untouched
+
+
+def test_a_split_the_data_file_lacks_is_named_before_any_work(scored):
+    _, data, _, _, _ = scored
+    _one_line_error(runner.invoke(app, ["detect-eval", "--data", str(data), "--model", str(SYNTHETIC_MODEL), "--split", "v09"]),
+                    "--split: data file")

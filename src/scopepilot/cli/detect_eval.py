@@ -91,7 +91,10 @@ def detect_eval(
     model = resolve_model_option(model, default="rendered")
     if not data.is_file():
         fail(f"--data: data file '{data}' not found")
-    read_yaml_mapping(data, f"--data {data}", "data file")  # a binary or malformed file: one line, not a traceback
+    splits = read_yaml_mapping(data, f"--data {data}", "data file")  # a binary or malformed file: one line, not a traceback
+    if model.suffix != ".pt" and splits.get(split) is None:  # before a model is loaded, and named as the option
+        have = [k for k in ("train", "val", "test") if splits.get(k) is not None]
+        fail(f"--split: data file '{data}' has no '{split}' split; it has {', '.join(have) or 'none'}")
     if not model.is_file():
         fail(f"--model: model file '{model}' not found")
     data_names = _data_names(data)
