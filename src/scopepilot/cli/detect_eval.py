@@ -83,7 +83,7 @@ def detect_eval(
     block_frames: int = typer.Option(10, "--block-frames", min=1, help="Consecutive frames per bootstrap block: neighbouring frames are near-copies, so they are resampled together (10 = 10 s at m2cai16's 1 frame/s)."),
 ) -> None:
     from scopepilot.cli.track import check_score_option, resolve_model_option
-    from scopepilot.vision.bootstrap import eval_intervals, paired_intervals
+    from scopepilot.vision.bootstrap import eval_intervals, figures, paired_intervals
     from scopepilot.vision.evaluation import metrics_of_frames
     from scopepilot.vision.tip_metrics import summed
 
@@ -140,14 +140,15 @@ def detect_eval(
         view.print_tips(tips)
     if spread is not None:
         view.print_intervals(spread)
-    if other is not None:
-        view.print_against(model, run.frames, against, other.frames, gap)
+    if other is not None:  # both models' figures, once for the table and the JSON
+        mine, theirs = figures(run.frames), figures(other.frames)
+        view.print_against(run, mine, other, theirs, gap)
     if json_out is not None:
         doc = view.report(model, data, split, m, per_class, names, agnostic_m, excluded, tips, track_conf, perception, tracks,
                           ran_iou, ran_algorithm_b, ran_score)
         doc["intervals"] = None if spread is None else spread.as_dict()
         if other is not None:
-            doc["against"] = view.against_report(against, run.frames, other.frames, other, gap)
+            doc["against"] = view.against_report(mine, other, theirs, gap)
         view.write_json(json_out, doc)
 
 

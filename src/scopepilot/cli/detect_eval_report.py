@@ -19,7 +19,7 @@ from scopepilot.cli.errors import fail
 if TYPE_CHECKING:
     from scopepilot.cli.detect_eval import OnnxRun
     from scopepilot.vision.algorithm_b import AlgorithmBConfig
-    from scopepilot.vision.bootstrap import EvalFrames, EvalIntervals, Interval
+    from scopepilot.vision.bootstrap import EvalIntervals, Interval
     from scopepilot.vision.pipeline import PerceptionConfig
     from scopepilot.vision.tip_metrics import TipMetrics
     from scopepilot.vision.tip_tracks import TipTracks
@@ -77,21 +77,18 @@ def interval_text(x: "Interval", signed: bool = False) -> str:
 
 
 def print_intervals(s: "EvalIntervals") -> None:
-    level = next(iter(s.intervals.values())).level
     console.print(escape(
-        f"{level:.0%} intervals (moving-block bootstrap, {s.resamples} resamples of {s.block_frames}-frame blocks; the spread "
+        f"{s.level:.0%} intervals (moving-block bootstrap, {s.resamples} resamples of {s.block_frames}-frame blocks; the spread "
         "within this split, not between videos): " + ", ".join(f"{FIGURE_LABELS[k]} {interval_text(v)}" for k, v in s.intervals.items())),
         soft_wrap=True)
 
 
-def print_against(model: Path, mine: "EvalFrames", against: Path, theirs: "EvalFrames", gap: "EvalIntervals | None") -> None:
-    """Both models' figures side by side, with the paired interval of their difference."""
-    from scopepilot.vision.bootstrap import figures
-
-    a, b = figures(mine), figures(theirs)
-    table = Table(title=escape(f"{model.name} against {against.name}, the same {len(mine)} frames"))
-    for col in ("figure", model.name, against.name, "difference", "95 % interval" if gap is None else
-                f"{next(iter(gap.intervals.values())).level:.0%} interval (paired)"):
+def print_against(run: "OnnxRun", a: dict[str, float], other: "OnnxRun", b: dict[str, float],
+                  gap: "EvalIntervals | None") -> None:
+    """Both models' figures (``a`` of ``run``, ``b`` of ``other``) side by side, with the paired interval of their difference."""
+    table = Table(title=escape(f"{run.model.name} against {other.model.name}, the same {len(run.frames)} frames"))
+    for col in ("figure", run.model.name, other.model.name, "difference", "95 % interval" if gap is None else
+                f"{gap.level:.0%} interval (paired)"):
         table.add_column(escape(col), justify="left" if col == "figure" else "right")
     for k, label in FIGURE_LABELS.items():
         table.add_row(label, share_text(a[k]), share_text(b[k]), "–" if math.isnan(a[k] - b[k]) else f"{a[k] - b[k]:+.3f}",
@@ -99,14 +96,10 @@ def print_against(model: Path, mine: "EvalFrames", against: Path, theirs: "EvalF
     console.print(table)
 
 
-def against_report(against: Path, mine: "EvalFrames", theirs: "EvalFrames", other: "OnnxRun",
-                   gap: "EvalIntervals | None") -> dict:
-    """The JSON's ``against``: the other model, the settings it ran with, its figures and the differences."""
-    from scopepilot.vision.bootstrap import figures
-
-    a, b = figures(mine), figures(theirs)
+def against_report(a: dict[str, float], other: "OnnxRun", b: dict[str, float], gap: "EvalIntervals | None") -> dict:
+    """The JSON's ``against``: the other model, the settings it ran with, its figures ``b`` and the differences ``a − b``."""
     algorithm_b = other.pipeline.algorithm_b
-    return {"model": str(against), "nms_iou": other.detector.iou, "score": other.pipeline.detector.score,
+    return {"model": str(other.model), "nms_iou": other.detector.iou, "score": other.pipeline.detector.score,
             "algorithm_b": None if algorithm_b is None else algorithm_b.model_dump(mode="json"),
             "figures": {k: None if math.isnan(v) else v for k, v in b.items()},
             "difference": {k: None if math.isnan(a[k] - b[k]) else a[k] - b[k] for k in a},

@@ -78,10 +78,14 @@ def resample_indices(n: int, resamples: int = RESAMPLES, block: int = BLOCK_FRAM
     return [block_indices(n, block, rng) for _ in range(resamples)]
 
 
-def percentile_interval(values: Sequence[float], level: float = LEVEL) -> Interval:
-    """The central ``level`` share of ``values``, NaNs left out."""
+def _check_level(level: float) -> None:
     if not 0 < level < 1:
         raise ValueError(f"bootstrap: the level must lie between 0 and 1, got {level}")
+
+
+def percentile_interval(values: Sequence[float], level: float = LEVEL) -> Interval:
+    """The central ``level`` share of ``values``, NaNs left out."""
+    _check_level(level)
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     if not len(v):
@@ -105,8 +109,7 @@ def block_interval(statistic: Callable[[np.ndarray], float], n: int, resamples: 
         Resamples drawn, frames per block, coverage (0–1), and the generator's seed: the same
         seed gives the same interval.
     """
-    if not 0 < level < 1:  # before the work, not after it
-        raise ValueError(f"bootstrap: the level must lie between 0 and 1, got {level}")
+    _check_level(level)  # before the work, not after it
     return percentile_interval([statistic(idx) for idx in resample_indices(n, resamples, block, seed)], level)
 
 
@@ -142,8 +145,8 @@ class _Figures:
 
     def __init__(self, frames: EvalFrames) -> None:
         # IoU 0.5 alone is all mAP50 needs: a tenth of the AP work per resample
-        self.at50 = [FrameMatches(f.tp[:, :1], f.conf, f.pred_cls, f.gt_cls) for f in frames.matches]
-        self.agnostic50 = [FrameMatches(f.tp[:, :1], f.conf, f.pred_cls, f.gt_cls) for f in frames.agnostic]
+        self.at50, self.agnostic50 = ([FrameMatches(f.tp[:, :1], f.conf, f.pred_cls, f.gt_cls) for f in matches]
+                                      for matches in (frames.matches, frames.agnostic))
         # TipMetrics is a sum over frames: a resample's counts are the sum of each frame's
         # contribution (add_frame to an empty total) over the resample's indices
         self.names = [f.name for f in fields(TipMetrics)]
@@ -177,10 +180,14 @@ class EvalIntervals:
     def __getitem__(self, figure: str) -> Interval:
         return self.intervals[figure]
 
+    @property
+    def level(self) -> float:
+        """The coverage every interval was drawn at."""
+        return next(iter(self.intervals.values())).level
+
     def as_dict(self) -> dict:
         """JSON-ready: each interval as ``[low, high]`` (``null`` where no resample had the figure)."""
-        level = next(iter(self.intervals.values())).level
-        return {"level": level, "method": "moving-block bootstrap over the frames in file order, percentile interval",
+        return {"level": self.level, "method": "moving-block bootstrap over the frames in file order, percentile interval",
                 "resamples": self.resamples, "block_frames": self.block_frames, "seed": SEED,
                 **{k: v.as_list() for k, v in self.intervals.items()}}
 
@@ -201,7 +208,7 @@ def _values(figures: _Figures, resamples: list[np.ndarray]) -> np.ndarray:
 def eval_intervals(frames: EvalFrames, resamples: int = RESAMPLES, block: int = BLOCK_FRAMES, level: float = LEVEL,
                    seed: int = SEED) -> EvalIntervals:
     """The interval of each figure of ``frames``, every figure over the same resamples."""
-    percentile_interval([], level)  # a bad level fails before the work
+    _check_level(level)  # before the work, not after it
     values = _values(_Figures(frames), resample_indices(len(frames), resamples, block, seed))
     return _intervals(values, resamples, block, level)
 
@@ -219,7 +226,7 @@ def paired_intervals(frames: EvalFrames, other: EvalFrames, resamples: int = RES
     if len(frames) != len(other):
         raise ValueError(f"bootstrap: the two models were scored on {len(frames)} and {len(other)} frames; "
                          "a paired difference needs the same frames")
-    percentile_interval([], level)
+    _check_level(level)
     drawn = resample_indices(len(frames), resamples, block, seed)
     mine = _values(_Figures(frames), drawn)
     return _intervals(mine, resamples, block, level), _intervals(mine - _values(_Figures(other), drawn), resamples, block, level)
